@@ -1,0 +1,156 @@
+"""The single-episode gymnasium environment: a batch of one over :mod:`benchmark.rules`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from benchmark.constants import ITEM_TYPES, NUM_ACTIONS
+from benchmark.generator import Map, generate_map
+from benchmark.layouts import Layout, load_layout
+from benchmark.observation import SlotObserver, observation_space
+from benchmark.render import render_ansi, render_rgb
+from benchmark.rules import RECALL, State, init_state, step
+
+
+def check_action(action: Any) -> int:
+    """``action`` as an int in 0-4, or ``ValueError`` saying what was wrong with it."""
+    if (type(action) is int or type(action) is np.int64) and 0 <= action < NUM_ACTIONS:
+        return int(action)
+    if isinstance(action, bool | np.bool_) or action is None:
+        raise ValueError(f"invalid action {action!r}: expected an integer in 0-{NUM_ACTIONS - 1}")
+    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+        action = action.item()
+    if not isinstance(action, int | np.integer) or not 0 <= action < NUM_ACTIONS:
+        raise ValueError(
+            f"invalid action {action!r} of type {type(action).__name__}: "
+            f"expected an integer in 0-{NUM_ACTIONS - 1}"
+        )
+    return int(action)
+
+
+class RecallGridEnv(gym.Env):
+    """
+    ## Description
+    A gridworld where the agent collects items of five types (apple, banana, carrot, cherry,
+    grape) until its inventory reaches the goal score (100), in as few steps as possible. Each
+    type has a visible history of past values and a hidden current value, drawn on reset from one
+    of four processes (pure normal, progressive normal, geometric Brownian motion, Merton jump
+    diffusion). Picking up one item of a type reveals the value of every item of that type.
+    *Recall* sends the agent back to its start: all collected items return to their cells and the
+    inventory to 0, while the step counter and the revealed values stay. The task of the paper
+    "Exploration in a Reward Uncertain Environment" (section 3.1).
+
+    ## Action Space
+    ``Discrete(5)``: 0 up, 1 down, 2 left, 3 right (walls and the border block a move; the agent
+    stays and the step counts), 4 recall.
+
+    ## Observation Space
+    A ``Dict`` of exactly what the agent may know (``N`` items, ``T = 5`` types, history ``H``):
+    ``position`` and ``start`` (row, col); ``walls`` (rows, cols); ``item_positions`` (N, 2);
+    ``item_types`` (N,); ``items_present`` (N,); ``known_types`` (T,); ``known_values`` (T,) with
+    0 where unknown; ``history`` (T, H), oldest first; ``inventory``, ``goal``, ``steps`` (1,).
+    An unrevealed current value never appears. ``FlattenObservation`` gives a flat vector.
+
+    ## Starting State
+    The map of the reset's seed (see :func:`benchmark.generator.generate_map`): a fixed or
+    random start as the layout says, items on their cells, nothing known, inventory 0.
+
+    ## Rewards
+    Per step: -1 for a recall; +1 for picking up an item of an undiscovered type; +0.1 for an
+    item of a discovered type; +10 more when the pickup reaches the goal score; -0.5 otherwise.
+
+    ## Episode End
+    Terminated when the inventory reaches the goal score. Truncated at the layout's horizon.
+
+    ## Information
+    ``info``: ``inventory``, ``revealed`` (names of known types), ``recalls``, ``steps``,
+    ``map_seed``, ``picked`` (item index picked up this step, -1 for none), ``is_success``.
+
+    ## Arguments
+    ``layout``: a built-in layout name or a path to a layout file (default ``"maze"``);
+    ``render_mode``: ``"ansi"`` or ``"rgb_array"``. ``reset(seed=s)`` plays the map of seed
+    ``s``; ``reset(options={"map": m})`` plays a given :class:`benchmark.generator.Map`;
+    ``reset()`` draws the next map seed from the env's generator.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 8}
+
+    def __init__(self, layout: str | Layout = "maze", render_mode: str | None = None) -> None:
+        self.layout = layout if isinstance(layout, Layout) else load_layout(layout)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.observation_space = observation_space(self.layout)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._state: State | None = None
+        self._map: Map | None = None
+        self._observer: SlotObserver | None = None
+        self._action = np.zeros(1, np.int64)
+        self._info_cache: dict[str, Any] = {}
+
+    @property
+    def state(self) -> State:
+        """The batch-of-one core state (hidden values included: not for policies)."""
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment")
+        return self._state
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        options = options or {}
+        if "map" in options:
+            m = options["map"]
+        else:
+            map_seed = seed if seed is not None else int(self.np_random.integers(2**62))
+            m = generate_map(self.layout, map_seed)
+        self._map = m
+        self._state = init_state(self.layout, [m])
+        self._observer = SlotObserver(self._state, 0)
+        return self._observer.observe(True), self._info(-1, True)
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        if self._observer is None:
+            raise RuntimeError("call reset() before step()")
+        if self._state.slots[0]["done"]:  # type: ignore[union-attr]
+            raise RuntimeError("the episode has ended: call reset() before step()")
+        a = self._action[0] = check_action(action)
+        reward, terminated, truncated, picked, _ = step(self._state, self._action)[0].item()  # type: ignore[arg-type]
+        changed = picked >= 0 or a == RECALL
+        return (
+            self._observer.observe(changed),
+            reward,
+            terminated,
+            truncated,
+            self._info(picked, changed),
+        )
+
+    def _info(self, picked: int, changed: bool) -> dict[str, Any]:
+        seed, _, _, steps, recalls, inventory, _ = self.state.slots[0].item()
+        if changed:
+            self._info_cache = {
+                "inventory": inventory,
+                "revealed": [ITEM_TYPES[t] for t in np.flatnonzero(self.state.known[0])],
+                "recalls": recalls,
+                "map_seed": seed,
+                "is_success": inventory >= self.layout.goal_score,
+            }
+        info = dict(self._info_cache)
+        info["steps"] = steps
+        info["picked"] = picked
+        return info
+
+    def render(self) -> str | np.ndarray | None:
+        if self.render_mode == "ansi":
+            return render_ansi(self.state)
+        if self.render_mode == "rgb_array":
+            return render_rgb(self.state)
+        return None

@@ -1,0 +1,154 @@
+"""The paper's two experts: greedy (nearest item, never recalls) and optimal (full information).
+
+Both follow the policy protocol of :mod:`benchmark.policy` and report their current subgoal (the
+item they are heading for). The greedy expert sees only the observation. The optimal expert is
+*privileged*: it reads the map's hidden values, so it is a reference, never a submission.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from benchmark.constants import SUBGOAL_NONE
+from benchmark.generator import Map
+from benchmark.layouts import Layout
+from benchmark.solver import Plan, solve
+
+_BIG = np.iinfo(np.int64).max // 4
+
+
+def greedy_choice(
+    layout: Layout, pos: np.ndarray, item_cells: np.ndarray, present: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy actions and targets for a batch: (B,) actions, (B,) target items (-1: none left).
+
+    The target is the nearest present item by shortest-path distance (lowest index on ties);
+    the action is the first move of a shortest path to it (lowest action on ties). A shortest
+    path to the nearest item never crosses another present item, which would be nearer.
+    """
+    board = layout.board
+    d = board.dist[pos[:, None], item_cells]  # (B, N)
+    d = np.where(present & (d >= 0), d, _BIG)
+    target = np.argmin(d, axis=1)
+    none_left = d[np.arange(len(pos)), target] == _BIG
+    nxt = board.move[pos]  # (B, 4)
+    tcell = item_cells[np.arange(len(pos)), target]
+    nd = board.dist[nxt, tcell[:, None]]  # (B, 4)
+    nd = np.where(nd >= 0, nd, _BIG)
+    actions = np.argmin(nd, axis=1)
+    return np.where(none_left, 0, actions), np.where(none_left, -1, target)
+
+
+def _cells(positions: np.ndarray, cols: int) -> np.ndarray:
+    return positions[..., 0] * cols + positions[..., 1]
+
+
+class GreedyExpert:
+    """Always heads by a shortest route for the closest item still on the board; never recalls."""
+
+    name = "greedy"
+    privileged = False
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self._subgoal = SUBGOAL_NONE
+
+    def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
+        self._subgoal = SUBGOAL_NONE
+
+    def act(self, observation: dict[str, np.ndarray]) -> int:
+        cols = self.layout.board.cols
+        pos = _cells(np.asarray(observation["position"]), cols)[None]
+        cells = _cells(np.asarray(observation["item_positions"]), cols)[None]
+        present = np.asarray(observation["items_present"], bool)[None]
+        actions, targets = greedy_choice(self.layout, pos, cells, present)
+        self._subgoal = int(targets[0])
+        return int(actions[0])
+
+    def subgoal(self) -> int:
+        """The item index it is heading for."""
+        return self._subgoal
+
+
+def optimal_plan(layout: Layout, m: Map) -> Plan:
+    """The exact shortest plan of map ``m`` from its start (full information)."""
+    plan = solve(
+        layout.board.move,
+        m.item_cells,
+        m.item_values(),
+        layout.goal_score,
+        pos=m.start_cell,
+        start=m.start_cell,
+        max_steps=layout.horizon,
+    )
+    if plan is None:
+        raise ValueError(f"map seed {m.seed} of {layout.name!r}: the goal is unreachable")
+    return plan
+
+
+class OptimalExpert:
+    """Follows the exact shortest plan to the goal, computed from the hidden values.
+
+    Privileged: the scorer hands it the map (``reset(..., info={"map": m})``) because it needs
+    the hidden values; it is listed for reference only. If the observed state ever departs from
+    the plan, it re-plans exactly from there (recall included).
+    """
+
+    name = "optimal"
+    privileged = True
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self._map: Map | None = None
+        self._plan: Plan | None = None
+        self._k = 0
+        self._expected: int | None = None
+
+    def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
+        if not info or "map" not in info:
+            raise ValueError("the optimal expert is privileged: reset it with info={'map': Map}")
+        self._map = info["map"]
+        self._replan(observation)
+
+    def _replan(self, observation: dict[str, np.ndarray]) -> None:
+        assert self._map is not None
+        cols = self.layout.board.cols
+        pos = int(_cells(np.asarray(observation["position"]), cols))
+        collected = ~np.asarray(observation["items_present"], bool)
+        steps_left = self.layout.horizon - int(np.asarray(observation["steps"]).reshape(-1)[0])
+        self._plan = solve(
+            self.layout.board.move,
+            self._map.item_cells,
+            self._map.item_values(),
+            self.layout.goal_score,
+            pos=pos,
+            start=self._map.start_cell,
+            collected=collected,
+            max_steps=max(steps_left, 0),
+        )
+        self._k = 0
+        self._expected = pos
+
+    def act(self, observation: dict[str, np.ndarray]) -> int:
+        cols = self.layout.board.cols
+        pos = int(_cells(np.asarray(observation["position"]), cols))
+        if self._plan is None or pos != self._expected or self._k >= len(self._plan):
+            self._replan(observation)
+        if self._plan is None or len(self._plan) == 0:
+            return 0
+        a = int(self._plan.actions[self._k])
+        self._k += 1
+        self._expected = (
+            self._map.start_cell if a == 4 else int(self.layout.board.move[pos, a])  # type: ignore[union-attr]
+        )
+        return a
+
+    def subgoal(self) -> int:
+        """The item that the plan's last action was heading for."""
+        if self._plan is None:
+            return SUBGOAL_NONE
+        picks = self._plan.picks[max(self._k - 1, 0) :]
+        nxt = picks[picks >= 0]
+        return int(nxt[0]) if len(nxt) else SUBGOAL_NONE

@@ -1,0 +1,1 @@
+"""The built-in layout files, shipped inside the wheel as ``benchmark.layout_files``."""
