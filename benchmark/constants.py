@@ -42,6 +42,9 @@ REWARD_STEP = -0.5
 # order, is exact in float64: the core, the solver and the scorer then agree to the bit.
 VALUE_QUANTUM = 256
 
+# Values are clipped to [-VALUE_LIMIT, VALUE_LIMIT] so that the observation space is bounded.
+VALUE_LIMIT = 10_000.0
+
 # Upper bound on items per layout: the exact solver searches (cell, set of collected items).
 MAX_ITEMS = 12
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from benchmark.constants import NUM_TYPES
+from benchmark.constants import MAX_ITEMS, NUM_TYPES, VALUE_LIMIT
 from benchmark.layouts import Layout
 from benchmark.rules import State
 
@@ -36,6 +36,7 @@ def observation_space(layout: Layout) -> spaces.Dict:
     n, h = board.num_items, layout.history_length
     rc_high = np.array([board.rows - 1, board.cols - 1], np.int64)
     f64 = np.float64
+    v, inv = VALUE_LIMIT, VALUE_LIMIT * MAX_ITEMS
     return spaces.Dict(
         {
             "position": spaces.Box(0, rc_high, (2,), np.int64),  # (row, col)
@@ -45,10 +46,10 @@ def observation_space(layout: Layout) -> spaces.Dict:
             "item_types": spaces.Box(0, NUM_TYPES - 1, (n,), np.int64),  # (N,)
             "items_present": spaces.MultiBinary(n),  # (N,) 1 while on the board
             "known_types": spaces.MultiBinary(NUM_TYPES),  # (T,) 1 once revealed
-            "known_values": spaces.Box(-np.inf, np.inf, (NUM_TYPES,), f64),  # (T,) 0 if unknown
-            "history": spaces.Box(-np.inf, np.inf, (NUM_TYPES, h), f64),  # (T, H) oldest first
-            "inventory": spaces.Box(-np.inf, np.inf, (1,), f64),
-            "goal": spaces.Box(-np.inf, np.inf, (1,), f64),
+            "known_values": spaces.Box(-v, v, (NUM_TYPES,), f64),  # (T,) 0 if unknown
+            "history": spaces.Box(-v, v, (NUM_TYPES, h), f64),  # (T, H) oldest first
+            "inventory": spaces.Box(-inv, inv, (1,), f64),
+            "goal": spaces.Box(0, max(layout.goal_score, 0), (1,), f64),
             "steps": spaces.Box(0, layout.horizon, (1,), np.int64),
         }
     )
@@ -85,43 +86,29 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
 
 
 class SlotObserver:
-    """Observations of one slot, step after step, sharing the arrays whose content is unchanged.
+    """Observations of one slot, step after step, recomputing only what a step can change.
 
-    Every array it returns is read-only, so sharing one between two observations is safe; only
-    what a step can change is rebuilt (position and steps always, the rest after a pickup or a
-    recall). This keeps a single env's step in the microseconds.
+    Position and steps are rebuilt every step, the rest only after a pickup or a recall; every
+    observation it returns is a fresh copy (gymnasium requires that no two share an array).
     """
 
     def __init__(self, state: State, index: int = 0) -> None:
         self._state, self._b = state, index
         self._cols = state.layout.board.cols
-        self._positions: dict[int, np.ndarray] = {}
-        self._steps: dict[int, np.ndarray] = {}
-        self._last = {k: _frozen(v) for k, v in observe(state, index).items()}
+        self._last = observe(state, index)
 
     def observe(self, changed: bool) -> dict[str, np.ndarray]:
         """The slot's current observation; ``changed`` says a pickup or recall happened."""
         s, b = self._state, self._b
         _, pos, _, steps, _, inventory, _ = s.slots[b].item()
-        obs = dict(self._last)
-        p = self._positions.get(pos)
-        if p is None:
-            p = self._positions[pos] = _frozen(np.array(divmod(pos, self._cols), np.int64))
-        obs["position"] = p
-        n = self._steps.get(steps)
-        if n is None:
-            n = self._steps[steps] = _frozen(np.array([steps], np.int64))
-        obs["steps"] = n
+        last = self._last
         if changed:
             known = s.known[b]
-            obs["items_present"] = _frozen(s.present[b].astype(np.int8))
-            obs["known_types"] = _frozen(known.astype(np.int8))
-            obs["known_values"] = _frozen(np.where(known, s.values[b], 0.0))
-            obs["inventory"] = _frozen(np.array([inventory], np.float64))
-        self._last = obs
+            last["items_present"] = s.present[b].astype(np.int8)
+            last["known_types"] = known.astype(np.int8)
+            last["known_values"] = np.where(known, s.values[b], 0.0)
+            last["inventory"] = np.array([inventory], np.float64)
+        obs = {k: v.copy() for k, v in last.items()}
+        obs["position"] = np.array(divmod(pos, self._cols), np.int64)
+        obs["steps"] = np.array([steps], np.int64)
         return obs
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a

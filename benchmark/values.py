@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmark.constants import VALUE_QUANTUM
+from benchmark.constants import VALUE_LIMIT, VALUE_QUANTUM
 
 PROCESSES = ("pure_normal", "progressive_normal", "gbm", "merton")
 PROCESS_PARAMS: dict[str, tuple[str, ...]] = {
@@ -29,7 +29,8 @@ PROCESS_PARAMS: dict[str, tuple[str, ...]] = {
 def sample_sequence(
     rng: np.random.Generator, process: str, level: float, params: dict[str, float], length: int
 ) -> np.ndarray:
-    """A sequence of ``length`` values from one process, quantised (see ``VALUE_QUANTUM``)."""
+    """A sequence of ``length`` values from one process, clipped to ``VALUE_LIMIT`` and
+    quantised (see ``VALUE_QUANTUM``)."""
     sigma = params["sigma"]
     eps = rng.standard_normal(length)
     if process == "pure_normal":
@@ -47,7 +48,7 @@ def sample_sequence(
         x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps + jumps))
     else:
         raise ValueError(f"unknown value process {process!r} (expected one of {PROCESSES})")
-    return quantise(x)
+    return quantise(np.clip(x, -VALUE_LIMIT, VALUE_LIMIT))
 
 
 def quantise(x: np.ndarray | float) -> np.ndarray:
