@@ -1,0 +1,499 @@
+"""The expert datasets: schema, determinism, replay, verify, download, export, the CLI.
+
+Small builds (20 episodes) in temporary caches; downloads come from an HTTP server on
+127.0.0.1 started here. Nothing contacts another address.
+"""
+
+from __future__ import annotations
+
+import http.server
+import json
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+import benchmark  # noqa: F401 (registers the env ids)
+from benchmark import datasets as D
+from benchmark.observation import observation_space
+
+EPISODES = 20
+GREEDY = "recallgrid/maze/greedy-v0"
+OPTIMAL = "recallgrid/maze/optimal-v0"
+
+
+@pytest.fixture(autouse=True)
+def _no_proxies(monkeypatch: pytest.MonkeyPatch) -> None:
+    # requests would send 127.0.0.1 through a configured proxy otherwise.
+    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    monkeypatch.delenv(D.URL_ENV, raising=False)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(cache, cards) with both maze datasets built at 20 episodes and their cards written."""
+    root = tmp_path_factory.mktemp("built")
+    cache, cards = root / "cache", root / "cards"
+    for did in (GREEDY, OPTIMAL):
+        D.build(did, EPISODES, cache, workers=1)
+        D.write_cards(did, cache, cards)
+    return cache, cards
+
+
+def _meta(cache: Path, did: str) -> dict:
+    return json.loads((D.dataset_dir(did, cache) / "metadata.json").read_text())
+
+
+# ------------------------------------------------------------------------------------------
+# ids and paths
+
+
+def test_parse_id__known_and_unknown() -> None:
+    assert len(D.DATASET_IDS) == 8
+    spec = D.parse_id("recallgrid/unbalanced_cross/optimal-v0")
+    assert (spec.layout, spec.expert, spec.version) == ("unbalanced_cross", "optimal", 0)
+    assert spec.folder == Path("unbalanced_cross/optimal-v0")
+    for bad in ("recallgrid/maze/greedy-v1", "maze/greedy-v0", "recallgrid/maze/random-v0"):
+        with pytest.raises(D.DatasetError, match="unknown dataset"):
+            D.parse_id(bad)
+    assert D.resolve_ids("all") == list(D.DATASET_IDS)
+
+
+def test_cache_root__env_var_overrides(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(D.CACHE_ENV, str(tmp_path))
+    assert D.dataset_dir(GREEDY) == tmp_path / "datasets" / "maze" / "greedy-v0"
+    monkeypatch.delenv(D.CACHE_ENV)
+    assert D.cache_root() != tmp_path
+
+
+# ------------------------------------------------------------------------------------------
+# build
+
+
+def test_build__step_table_schema(built: tuple[Path, Path]) -> None:
+    ds = D.load(GREEDY, built[0])
+    space = observation_space(ds.layout)
+    expected = [
+        "episode_id", "map_seed", "step", "observation", "action", "reward",
+        "terminated", "truncated", "subgoal", "picked", "inventory",
+    ]  # fmt: skip
+    assert ds.steps.column_names == expected
+    obs_type = ds.steps.schema.field("observation").type
+    assert pa.types.is_struct(obs_type)
+    assert [f.name for f in obs_type] == list(space.spaces)
+    walls = obs_type.field("walls").type
+    assert pa.types.is_fixed_size_list(walls) and walls.list_size == ds.layout.board.rows
+    assert pa.types.is_fixed_size_list(walls.value_type)
+    assert ds.episodes.column_names[:7] == [
+        "episode_id", "seed", "length", "return", "success", "recalls", "optimal_length",
+    ]  # fmt: skip
+    assert ds.episodes.num_rows == EPISODES
+    assert ds.steps.num_rows == sum(ds.episodes.column("length").to_pylist())
+    # Rows are in (episode, step) order and seeds are the training seeds 0..n-1.
+    ep = ds.steps.column("episode_id").to_numpy()
+    st = ds.steps.column("step").to_numpy()
+    assert np.all(np.diff(ep) >= 0) and np.all(
+        st[1:][np.diff(ep) == 0] == st[:-1][np.diff(ep) == 0] + 1
+    )
+    assert ds.episodes.column("seed").to_pylist() == list(range(EPISODES))
+    assert all(s in D.TRAIN_SEEDS for s in ds.steps.column("map_seed").to_pylist())
+
+
+def test_build__observations_lie_in_the_space(built: tuple[Path, Path]) -> None:
+    ds = D.load(OPTIMAL, built[0])
+    space = ds.observation_space
+    for episode in ds.iter_episodes([0, EPISODES - 1]):
+        for k in range(len(episode)):
+            obs = {key: v[k] for key, v in episode.observations.items()}
+            assert space.contains(obs)
+        assert space.contains(episode.final_observation)
+
+
+def test_build__experts_scores_and_subgoals(built: tuple[Path, Path]) -> None:
+    greedy, optimal = D.load(GREEDY, built[0]), D.load(OPTIMAL, built[0])
+    g_len = greedy.episodes.column("length").to_numpy()
+    o_len = optimal.episodes.column("length").to_numpy()
+    np.testing.assert_array_equal(o_len, optimal.episodes.column("optimal_length").to_numpy())
+    np.testing.assert_array_equal(o_len, greedy.episodes.column("optimal_length").to_numpy())
+    assert np.all(g_len >= o_len)
+    assert greedy.metadata["scores"]["success_rate"] == 1.0
+    assert greedy.metadata["ref_max_score"] == optimal.metadata["scores"]["mean_return"]
+    assert greedy.metadata["ref_min_score"] < greedy.metadata["scores"]["mean_return"]
+    # The greedy expert's subgoal is the item it picks next; it never recalls.
+    for ep in greedy.iter_episodes():
+        assert not np.any(ep.actions == 4)
+        picks = np.flatnonzero(ep.picked >= 0)
+        assert np.all(ep.subgoals[picks] == ep.picked[picks])
+
+
+def test_build__twice_gives_identical_checksums(built: tuple[Path, Path], tmp_path: Path) -> None:
+    D.build(GREEDY, EPISODES, tmp_path, workers=1)
+    a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
+    for name in D.FILES:
+        assert a["files"][name]["content_sha256"] == b["files"][name]["content_sha256"]
+        assert a["files"][name]["sha256"] == b["files"][name]["sha256"]
+
+
+def test_build__chunks_and_workers_do_not_change_content(
+    built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(D, "CHUNK_EPISODES", 7)
+    D.build(GREEDY, EPISODES, tmp_path, workers=1)
+    a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
+    for name in D.FILES:
+        assert a["files"][name]["content_sha256"] == b["files"][name]["content_sha256"]
+
+
+def test_content_checksum__ignores_encoding_but_not_values(built: tuple[Path, Path]) -> None:
+    ds = D.load(GREEDY, built[0])
+    ref = D.content_checksum(ds.steps)
+    rechunked = pa.concat_tables([ds.steps.slice(0, 5), ds.steps.slice(5)])
+    assert D.content_checksum(rechunked) == ref
+    rewards = ds.steps.column("reward").to_numpy().copy()
+    rewards[3] += 0.5
+    changed = ds.steps.set_column(5, "reward", pa.array(rewards))
+    assert D.content_checksum(changed) != ref
+
+
+# ------------------------------------------------------------------------------------------
+# replay and verify
+
+
+@pytest.mark.parametrize("did", [GREEDY, OPTIMAL])
+def test_replay__env_reproduces_every_stored_episode(built: tuple[Path, Path], did: str) -> None:
+    """Minari's reproducibility test: each stored seed and action list, through the env."""
+    ds = D.load(did, built[0])
+    env = gym.make(ds.metadata["env_spec"]["id"]).unwrapped
+    for ep in ds.iter_episodes():
+        obs, _ = env.reset(seed=ep.seed)
+        for k, a in enumerate(ep.actions):
+            for key, v in obs.items():
+                np.testing.assert_array_equal(v, ep.observations[key][k], err_msg=key)
+            obs, reward, terminated, truncated, info = env.step(int(a))
+            assert reward == ep.rewards[k]
+            assert terminated == ep.terminations[k] and truncated == ep.truncations[k]
+            assert info["picked"] == ep.picked[k] and info["inventory"] == ep.inventory[k]
+        for key, v in obs.items():
+            np.testing.assert_array_equal(v, ep.final_observation[key], err_msg=key)
+        assert terminated or truncated
+
+
+def test_verify__passes_on_a_build(built: tuple[Path, Path]) -> None:
+    for did in (GREEDY, OPTIMAL):
+        rep = D.verify(did, built[0], built[1])
+        assert rep.ok, rep.problems
+        assert any("replayed 20 episodes" in c for c in rep.checks)
+
+
+def test_verify__finds_altered_rewards(built: tuple[Path, Path], tmp_path: Path) -> None:
+    D.build(GREEDY, EPISODES, tmp_path, workers=1)
+    path = D.dataset_dir(GREEDY, tmp_path) / "steps.parquet"
+    table = pq.read_table(path)
+    rewards = table.column("reward").to_numpy().copy()
+    rewards[0] = 99.0
+    pq.write_table(table.set_column(5, "reward", pa.array(rewards)), path)
+    meta_path = path.parent / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    meta["files"]["steps.parquet"]["bytes"] = path.stat().st_size
+    meta_path.write_text(json.dumps(meta))
+    problems = " | ".join(D.verify(GREEDY, tmp_path, built[1]).problems)
+    assert "SHA-256" in problems and "content checksum" in problems
+    assert "replay differs" in problems and "reward" in problems
+
+
+def test_load__truncated_or_corrupt_parquet_names_the_file(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    D.build(GREEDY, EPISODES, tmp_path, workers=1)
+    path = D.dataset_dir(GREEDY, tmp_path) / "steps.parquet"
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 2])
+    with pytest.raises(D.DatasetError, match=r"steps\.parquet.*truncated"):
+        D.load(GREEDY, tmp_path)
+    path.write_bytes(b"\0" * len(good))  # right size, garbage
+    with pytest.raises(D.DatasetError, match=r"steps\.parquet: not a readable Parquet file"):
+        D.load(GREEDY, tmp_path)
+    rep = D.verify(GREEDY, tmp_path)
+    assert not rep.ok and "steps.parquet" in rep.problems[0]
+
+
+def test_load__missing_dataset_says_how_to_get_it(tmp_path: Path) -> None:
+    with pytest.raises(D.DatasetError, match="recallgrid datasets build"):
+        D.load(GREEDY, tmp_path)
+
+
+# ------------------------------------------------------------------------------------------
+# download from a local server
+
+
+class _Server:
+    """Serves ``files`` (name -> bytes) on 127.0.0.1 with Range support; names in ``drop`` are
+    cut off half-way (after a full Content-Length) the first ``drop[name]`` times."""
+
+    def __init__(self, files: dict[str, bytes], drop: dict[str, int] | None = None) -> None:
+        self.files, self.drop = files, dict(drop or {})
+        self.requests: list[tuple[str, str | None]] = []
+        server = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def log_message(self, *args: object) -> None:
+                pass
+
+            def do_GET(self) -> None:
+                name = self.path.rsplit("/", 1)[-1]
+                rng = self.headers.get("Range")
+                server.requests.append((name, rng))
+                body = server.files.get(name)
+                if body is None:
+                    self.send_error(404)
+                    return
+                start = int(rng.split("=")[1].split("-")[0]) if rng else 0
+                part = body[start:]
+                self.send_response(206 if rng else 200)
+                self.send_header("Content-Length", str(len(part)))
+                if rng:
+                    self.send_header("Content-Range", f"bytes {start}-{len(body) - 1}/{len(body)}")
+                self.end_headers()
+                if server.drop.get(name, 0) > 0:
+                    server.drop[name] -= 1
+                    self.wfile.write(part[: len(part) // 2])
+                    self.wfile.flush()
+                    self.close_connection = True
+                    return
+                self.wfile.write(part)
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/release"
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    def __enter__(self) -> _Server:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def _assets(cache: Path, did: str) -> dict[str, bytes]:
+    spec = D.parse_id(did)
+    folder = D.dataset_dir(did, cache)
+    return {spec.asset_name(f): (folder / f).read_bytes() for f in D.FILES}
+
+
+@pytest.fixture
+def server_files(built: tuple[Path, Path]) -> Iterator[dict[str, bytes]]:
+    yield _assets(built[0], GREEDY)
+
+
+def _leftovers(cache: Path) -> list[str]:
+    root = cache / "datasets"
+    return (
+        sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
+        if root.exists()
+        else []
+    )
+
+
+def test_download__fetches_and_verifies_equal_to_the_build(
+    built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
+) -> None:
+    with _Server(server_files) as srv:
+        folder = D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
+    assert D.verify(GREEDY, tmp_path, built[1]).ok
+    a, b = _meta(built[0], GREEDY), json.loads((folder / "metadata.json").read_text())
+    assert a["files"] == b["files"]
+    assert D.load(GREEDY, tmp_path).steps.equals(D.load(GREEDY, built[0]).steps)
+
+
+def test_download__base_url_from_env(
+    built: tuple[Path, Path],
+    server_files: dict[str, bytes],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    with _Server(server_files) as srv:
+        monkeypatch.setenv(D.URL_ENV, srv.url)
+        D.download(GREEDY, None, tmp_path, built[1], backoff=0)
+        assert {r[0] for r in srv.requests} == set(server_files)
+
+
+def test_download__resumes_a_dropped_transfer(
+    built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
+) -> None:
+    steps = D.parse_id(GREEDY).asset_name("steps.parquet")
+    with _Server(server_files, drop={steps: 1}) as srv:
+        D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
+    ranges = [r for name, r in srv.requests if name == steps]
+    assert ranges[0] is None and ranges[1] is not None and ranges[1].startswith("bytes=")
+    assert int(ranges[1].split("=")[1].rstrip("-")) > 0
+    assert D.verify(GREEDY, tmp_path, built[1]).ok
+
+
+def test_download__gives_up_on_a_connection_that_always_drops(
+    built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
+) -> None:
+    steps = D.parse_id(GREEDY).asset_name("steps.parquet")
+    with _Server(server_files, drop={steps: 100}) as srv, pytest.raises(D.DatasetError) as e:
+        D.download(GREEDY, srv.url, tmp_path, built[1], retries=2, backoff=0)
+    assert "steps.parquet" in str(e.value) and "download failed" in str(e.value)
+    assert _leftovers(tmp_path) == []
+
+
+def test_download__refuses_a_corrupt_file_and_leaves_nothing(
+    built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
+) -> None:
+    name = D.parse_id(GREEDY).asset_name("episodes.parquet")
+    bad = dict(server_files)
+    body = bytearray(bad[name])
+    body[len(body) // 2] ^= 0xFF
+    bad[name] = bytes(body)
+    with _Server(bad) as srv, pytest.raises(D.DatasetError) as e:
+        D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
+    assert "episodes.parquet" in str(e.value) and "SHA-256 does not match" in str(e.value)
+    assert _leftovers(tmp_path) == []
+
+
+def test_download__missing_asset_is_a_clear_error(built: tuple[Path, Path], tmp_path: Path) -> None:
+    with _Server({}) as srv, pytest.raises(D.DatasetError, match=r"steps\.parquet.*404"):
+        D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
+    assert _leftovers(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------------
+# export and third-party readers
+
+
+def test_export_minari__loads_with_normalised_scores(
+    built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    minari = pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    D.export_minari(OPTIMAL, built[0])
+    mds = minari.load_dataset(OPTIMAL)
+    assert mds.total_episodes == EPISODES
+    ours = D.load(OPTIMAL, built[0])
+    ep = next(iter(mds.iterate_episodes([0])))
+    stored = next(ours.iter_episodes([0]))
+    np.testing.assert_array_equal(ep.actions, stored.actions)
+    np.testing.assert_array_equal(ep.rewards, stored.rewards)
+    np.testing.assert_array_equal(ep.observations["position"][:-1], stored.observations["position"])
+    returns = ours.episodes.column("return").to_numpy()
+    assert np.mean(minari.get_normalized_score(mds, returns)) == pytest.approx(1.0)
+    rand = np.array([ours.metadata["ref_min_score"]])
+    assert minari.get_normalized_score(mds, rand)[0] == pytest.approx(0.0)
+    with pytest.raises(D.DatasetError, match="--force"):
+        D.export_minari(OPTIMAL, built[0])
+
+
+def test_export_mcap__same_episodes_on_json_channels(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from mcap.reader import make_reader
+
+    out = D.export_mcap(GREEDY, tmp_path / "greedy.mcap", built[0])
+    ds = D.load(GREEDY, built[0])
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert {c.topic: c.message_encoding for c in summary.channels.values()} == {
+            "/episode": "json",
+            "/step": "json",
+        }
+        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+        steps = [json.loads(m.data) for _, c, m in reader.iter_messages(topics=["/step"])]
+    assert len(steps) == ds.steps.num_rows
+    assert [s["action"] for s in steps] == ds.steps.column("action").to_pylist()
+    assert [s["reward"] for s in steps] == ds.steps.column("reward").to_pylist()
+    first = next(ds.iter_episodes([0]))
+    assert steps[0]["observation"]["walls"] == first.observations["walls"][0].tolist()
+
+
+def test_duckdb_and_pandas_read_the_files_as_they_are(built: tuple[Path, Path]) -> None:
+    duckdb = pytest.importorskip("duckdb")
+    pd = pytest.importorskip("pandas")
+    folder = D.dataset_dir(GREEDY, built[0])
+    steps = (folder / "steps.parquet").as_posix()
+    con = duckdb.connect()
+    n, total = con.execute(
+        f"SELECT count(DISTINCT episode_id), sum(reward) FROM '{steps}'"
+    ).fetchone()
+    ds = D.load(GREEDY, built[0])
+    assert n == EPISODES
+    assert total == pytest.approx(sum(ds.episodes.column("return").to_pylist()))
+    (pos,) = con.execute(
+        f"SELECT observation.position FROM '{steps}' WHERE step = 0 LIMIT 1"
+    ).fetchone()
+    assert list(pos) == ds.steps.column("observation")[0]["position"].as_py()
+    eps = pd.read_parquet(folder / "episodes.parquet")
+    assert list(eps["seed"]) == list(range(EPISODES))
+
+
+def test_bc_dataset__flattens_like_gymnasium(built: tuple[Path, Path]) -> None:
+    pytest.importorskip("torch")
+    from baselines.bc_dataset import BCDataset
+
+    ds = D.load(GREEDY, built[0])
+    bc = BCDataset(ds)
+    assert len(bc) == ds.steps.num_rows
+    obs, action, subgoal = bc[3]
+    ep = next(ds.iter_episodes([0]))
+    expected = gym.spaces.flatten(
+        ds.observation_space, {k: v[3] for k, v in ep.observations.items()}
+    )
+    np.testing.assert_array_equal(obs.numpy(), expected.astype(np.float32))
+    assert int(action) == ep.actions[3] and int(subgoal) == ep.subgoals[3]
+
+
+# ------------------------------------------------------------------------------------------
+# cards and CLI
+
+
+def test_cards__generated_from_metadata(built: tuple[Path, Path]) -> None:
+    card = (built[1] / "maze" / "greedy-v0" / "README.md").read_text()
+    meta = json.loads((built[1] / "maze" / "greedy-v0" / "metadata.json").read_text())
+    assert card == D.render_card(meta)
+    assert "success rate" in card and "`steps.parquet`" in card and "RecallGrid/Maze-v0" in card
+    for key in ("dataset_id", "versions", "observation_space", "action_space", "env_spec", "seeds"):
+        assert key in meta
+    assert set(meta["versions"]) == {"recallgrid", "pyarrow", "numpy"}
+    assert "recallgrid/maze/greedy-v0" in (built[1] / "README.md").read_text()
+
+
+def test_committed_cards__one_per_dataset_and_current() -> None:
+    for did in D.DATASET_IDS:
+        folder = D.CARDS_DIR / D.parse_id(did).folder
+        meta = json.loads((folder / "metadata.json").read_text())
+        assert meta["dataset_id"] == did and meta["total_episodes"] == D.DEFAULT_EPISODES
+        assert (folder / "README.md").read_text() == D.render_card(meta)
+    assert (D.CARDS_DIR / "README.md").read_text() == D.render_index(D.CARDS_DIR)
+
+
+def test_cli__list_build_verify_export(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cache = str(tmp_path / "cache")
+    assert D.cli_main(["--cache", cache, "build", GREEDY, "--episodes", "5", "--workers", "1"]) == 0
+    assert D.cli_main(["--cache", cache, "list"]) == 0
+    assert "cached" in capsys.readouterr().out
+    assert D.cli_main(["--cache", cache, "verify", GREEDY]) == 0
+    out = tmp_path / "x.mcap"
+    assert (
+        D.cli_main(["--cache", cache, "export", GREEDY, "--format", "mcap", "--output", str(out)])
+        == 0
+    )
+    assert out.stat().st_size > 0
+    capsys.readouterr()
+    assert D.cli_main(["--cache", cache, "verify", OPTIMAL]) == 1
+    assert "metadata.json missing" in capsys.readouterr().err
+    assert D.cli_main(["--cache", cache, "build", "recallgrid/nope/greedy-v0"]) == 1
+    assert "unknown dataset" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        D.cli_main(["export", GREEDY, "--format", "csv"])
