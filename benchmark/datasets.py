@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import importlib.resources
 import json
 import os
 import shutil
@@ -68,7 +69,8 @@ CACHE_ENV = "RECALLGRID_CACHE"
 URL_ENV = "RECALLGRID_DATASETS_URL"
 # Release assets are flat: <base>/recallgrid-<layout>-<expert>-v0-<file>.
 DEFAULT_BASE_URL = "https://github.com/recallgrid/recallgrid/releases/download/datasets-v0"
-CARDS_DIR = Path(__file__).resolve().parent.parent / "datasets"  # the committed cards
+# The committed cards and manifests: datasets/ in a checkout, benchmark.dataset_cards in a wheel.
+CARDS_DIR = Path(str(importlib.resources.files("benchmark.dataset_cards")))
 PARQUET_COMPRESSION = "zstd"
 
 

@@ -1,0 +1,1 @@
+"""Dataset cards and metadata, shipped inside the wheel as ``benchmark.dataset_cards``."""
