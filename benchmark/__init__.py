@@ -11,4 +11,12 @@ __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["ENV_LAYOUTS", "__version__", "env_id", "register_envs"]
+
+def score(*args, **kwargs):  # type: ignore[no-untyped-def]
+    """Score a policy on the evaluation sets: see :func:`benchmark.scoring.score`."""
+    from benchmark.scoring import score as _score
+
+    return _score(*args, **kwargs)
+
+
+__all__ = ["ENV_LAYOUTS", "__version__", "env_id", "register_envs", "score"]

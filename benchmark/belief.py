@@ -483,7 +483,7 @@ class BeliefPlanner:
     # The protocol -----------------------------------------------------------------------------
 
     def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
-        map_seed = int((info or {}).get("map_seed", 0))
+        map_seed = int((info or {}).get("map_seed", (info or {}).get("episode", 0)))
         self._rng = np.random.Generator(
             np.random.PCG64(np.random.SeedSequence([self.seed, map_seed]))
         )
