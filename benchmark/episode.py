@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.constants import SUBGOAL_NONE
 from benchmark.metrics import subgoal_counts
 
 
@@ -31,6 +32,18 @@ class EpisodeLog:
     success: bool = False
     status: str = "ok"  # ok | error | timeout | invalid
     message: str = ""
+
+    def add_step(
+        self, action: int, reward: float, subgoal: int | None, info: dict[str, Any], position: int
+    ) -> None:
+        """Append one step from the env's ``info`` (``picked``, ``revealed``, ``inventory``)."""
+        self.actions.append(action)
+        self.rewards.append(reward)
+        self.subgoals.append(SUBGOAL_NONE if subgoal is None else int(subgoal))
+        self.picked.append(info["picked"])
+        self.revealed.append(len(info["revealed"]) > sum(self.revealed))
+        self.inventory.append(info["inventory"])
+        self.positions.append(position)
 
     def record(self) -> dict[str, Any]:
         """The per-episode row the metrics are computed from."""

@@ -109,7 +109,6 @@ def _play(env: RecallGridEnv, runner: Any, evalset: EvalSet, i: int, chunk: _Chu
     deadline = time.monotonic() + chunk.limits.episode_timeout
     try:
         runner.reset(obs, policy_info, min(chunk.limits.step_timeout, chunk.limits.episode_timeout))
-        known_before = 0
         while True:
             budget = min(chunk.limits.step_timeout, deadline - time.monotonic())
             raw, goal = runner.act(obs, budget)
@@ -121,14 +120,7 @@ def _play(env: RecallGridEnv, runner: Any, evalset: EvalSet, i: int, chunk: _Chu
             if chunk.keep_observations:
                 log.observations.append(obs)
             obs, reward, terminated, truncated, info = env.step(action)
-            log.actions.append(action)
-            log.rewards.append(reward)
-            log.subgoals.append(-2 if goal is None else int(goal))
-            log.picked.append(info["picked"])
-            log.revealed.append(len(info["revealed"]) > known_before)
-            known_before = len(info["revealed"])
-            log.inventory.append(info["inventory"])
-            log.positions.append(int(env.state.pos[0]))
+            log.add_step(action, reward, goal, info, int(env.state.pos[0]))
             if terminated or truncated:
                 log.success = bool(terminated)
                 break

@@ -13,7 +13,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmark.constants import SUBGOAL_NONE
 from benchmark.env import RecallGridEnv
 from benchmark.episode import EpisodeLog
 from benchmark.experts import GreedyExpert
@@ -39,20 +38,11 @@ def play(env: RecallGridEnv, policy: GreedyExpert, m, index: int) -> EpisodeLog:
         optimal_length=0,
     )
     policy.reset(obs, info)
-    known = 0
     while True:
         a = policy.act(obs)
         log.observations.append(obs)
         obs, reward, terminated, truncated, info = env.step(a)
-        log.actions.append(a)
-        log.rewards.append(reward)
-        g = policy.subgoal()
-        log.subgoals.append(SUBGOAL_NONE if g is None else int(g))
-        log.picked.append(info["picked"])
-        log.revealed.append(len(info["revealed"]) > known)
-        known = len(info["revealed"])
-        log.inventory.append(info["inventory"])
-        log.positions.append(int(env.state.pos[0]))
+        log.add_step(a, reward, policy.subgoal(), info, int(env.state.pos[0]))
         if terminated or truncated:
             log.success = bool(terminated)
             break

@@ -73,7 +73,6 @@ def play(policy, seed: int, index: int, max_steps: int | None = None) -> Episode
         optimal_length=17 + index,
     )
     policy.reset(obs, info)
-    known = 0
     while True:
         if max_steps is not None and len(log.actions) >= max_steps:
             log.status, log.message = "timeout", "episode time limit"
@@ -81,14 +80,7 @@ def play(policy, seed: int, index: int, max_steps: int | None = None) -> Episode
         a = policy.act(obs)
         log.observations.append(obs)
         obs, r, term, trunc, info = env.step(a)
-        log.actions.append(a)
-        log.rewards.append(r)
-        log.subgoals.append(int(policy.subgoal()))
-        log.picked.append(info["picked"])
-        log.revealed.append(len(info["revealed"]) > known)
-        known = len(info["revealed"])
-        log.inventory.append(info["inventory"])
-        log.positions.append(int(env.state.pos[0]))
+        log.add_step(a, r, int(policy.subgoal()), info, int(env.state.pos[0]))
         if term or trunc:
             log.success = bool(term)
             break

@@ -22,6 +22,21 @@ BAD = Path(__file__).parent / "policies" / "bad.py"
 FAST = Limits(step_timeout=2.0, episode_timeout=20.0, memory_mb=1024)
 
 
+def _score_one(factory, layout, out):
+    """The episode row of one episode of a test policy from tests/policies/bad.py."""
+    score(
+        f"{BAD}:{factory}",
+        layout,
+        out=out,
+        episodes=1,
+        workers=1,
+        limits=FAST,
+        record=False,
+        quiet=True,
+    )
+    return pq.read_table(out / "episodes.parquet").to_pylist()[0]
+
+
 @pytest.mark.parametrize("name", LAYOUT_NAMES)
 def test_evalset__regenerates_to_the_committed_file(name):
     committed = (data_dir() / f"{name}-v0.json").read_text()
@@ -83,17 +98,7 @@ def test_score__a_failing_policy_fails_its_episodes_and_the_run_goes_on(factory,
 
 
 def test_score__failure_messages_are_kept(tmp_path):
-    score(
-        f"{BAD}:raises",
-        "cross",
-        out=tmp_path,
-        episodes=1,
-        workers=1,
-        limits=FAST,
-        record=False,
-        quiet=True,
-    )
-    row = pq.read_table(tmp_path / "episodes.parquet").to_pylist()[0]
+    row = _score_one("raises", "cross", tmp_path)
     assert row["status"] == "error" and "boom" in row["message"]
 
 
@@ -112,17 +117,7 @@ def test_score__an_unloadable_submission_is_refused(spec):
 
 
 def test_isolation__a_snooping_policy_sees_nothing_hidden(tmp_path):
-    score(
-        f"{BAD}:snoop",
-        "maze",
-        out=tmp_path,
-        episodes=1,
-        workers=1,
-        limits=FAST,
-        record=False,
-        quiet=True,
-    )
-    row = pq.read_table(tmp_path / "episodes.parquet").to_pylist()[0]
+    row = _score_one("snoop", "maze", tmp_path)
     assert row["status"] == "ok", row["message"]  # it found nothing to report
 
 
