@@ -149,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("inspect", "list the episodes of a recording; replay or draw one"),
         ("view", "open a recording in the Rerun viewer"),
         ("rescore", "recompute the metrics of a recording"),
+        ("train", "train one of the paper's baselines (needs the baselines extra)"),
     ):
         sub.add_parser(name, help=helptext, add_help=False)
     return p
@@ -164,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
         from benchmark.inspect import cli_main as inspect_main
 
         return inspect_main(argv[0], argv[1:])
+    if argv and argv[0] == "train":
+        try:
+            from baselines.train import cli_main as train_main
+        except ImportError as e:
+            print(f"recallgrid train needs the baselines extra: {e}", file=sys.stderr)
+            return 2
+        return train_main(argv[1:])
     args = build_parser().parse_args(argv)
     return int(args.fn(args))
 

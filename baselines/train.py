@@ -1,0 +1,574 @@
+"""Training one method on one layout with one seed: ``recallgrid train METHOD --layout L --seed S``.
+
+Three phases, counted on one step counter:
+
+1. behavioural cloning (``bc_steps``): cross-entropy of each Q-network's choices against the
+   expert's, on the expert dataset cut into subgoal segments (methods with BC);
+2. offline CQL (``offline_steps``): double-DQN TD loss plus the conservative term on the expert
+   data (methods with CQL);
+3. online (``online_steps``): the agent plays ``envs`` training maps at once through the batched
+   core with decaying epsilon-greedy exploration; every step adds its transitions to the replay
+   buffers and makes one update of each policy (half expert, half online data where there is
+   expert data; the conservative term stays on for CQL methods).
+
+Every ``eval_every`` steps the greedy agent plays validation maps (training seeds; never the
+evaluation sets) and the figures go to ``curves.csv`` and ``curves.png``. Every
+``checkpoint_every`` steps, and at the end, the weights and config are saved and, until the run
+completes, the full resume state: a stopped run resumes (``--resume``) to the same weights as an
+uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from baselines import checkpoints
+from baselines.agent import Controller
+from baselines.features import upper_dim
+from baselines.methods import ConfigError, TrainConfig
+from baselines.networks import RND, masked
+from baselines.replay import Replay
+from baselines.transitions import (
+    expert_transitions,
+    load_expert,
+    lower_reward,
+    upper_reward,
+)
+from benchmark.experts import optimal_plan
+from benchmark.generator import generate_map
+from benchmark.layouts import load_layout
+from benchmark.observation import observe
+from benchmark.rollout import run_batch
+from benchmark.rules import SLOT_DTYPE, State, init_state, reset_slots, step
+
+TRAIN_MAP_SEEDS = (0, 900_000_000)  # online training maps are drawn from this range
+VALIDATION_SEED_START = 900_000_000  # validation maps: training seeds, never evaluation ones
+CURVE_FIELDS = ("step", "phase", "loss_upper", "loss_lower", "eps", "val_success",
+                "val_return", "val_speed", "elapsed_s")  # fmt: skip
+
+
+@dataclass
+class Level:
+    """One policy level: its network, target network, optimiser and replay buffers."""
+
+    net: torch.nn.Module
+    target: torch.nn.Module
+    opt: torch.optim.Optimizer
+    online: Replay
+    expert: Replay | None
+
+
+class Trainer:
+    """One training run; ``run()`` does it, resuming from ``cfg.folder`` if ``cfg.resume``."""
+
+    def __init__(self, cfg: TrainConfig, progress: bool = True) -> None:
+        self.cfg = cfg.validate()
+        self.method = cfg.spec
+        self.layout = load_layout(cfg.layout)
+        self.progress = progress
+        self.folder = cfg.folder
+        torch.set_num_threads(1)  # bit-reproducible, and sweeps run one run per core
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.Generator(np.random.PCG64([cfg.seed, 0x5EED]))
+        upper, lower = checkpoints.build_networks(self.layout, cfg.hidden)
+        self.upper = self._level(upper, cfg)
+        self.lower = self._level(lower, cfg)
+        self.rnd = RND(self.layout.board.num_cells) if cfg.rnd else None
+        self.rnd_opt = torch.optim.Adam(self.rnd.parameters(), lr=cfg.lr) if self.rnd else None
+        self.controller = Controller(
+            self.layout,
+            self.method,
+            upper,
+            lower,
+            cfg.upper_period,  # type: ignore[arg-type]
+        )
+        self.lower_mask = torch.tensor([True] * 4 + [self.method.lower_recall])
+        self.uses_expert = self.method.bc or self.method.cql
+        self.phases = [
+            ("bc", cfg.bc_steps if self.method.bc else 0),
+            ("offline", cfg.offline_steps if self.method.cql else 0),
+            ("online", cfg.online_steps),
+        ]
+        self.total = sum(n for _, n in self.phases)
+        self.t = 0
+        self.curves: list[dict[str, Any]] = []
+        self.losses: dict[str, list[float]] = {"upper": [], "lower": []}
+        self.elapsed = 0.0
+        self.state: State | None = None
+        self.updates = 0
+        seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + cfg.eval_maps)
+        self.val_maps = [generate_map(self.layout, s) for s in seeds]
+        self.val_optimal = np.array([len(optimal_plan(self.layout, m)) for m in self.val_maps])
+
+    @staticmethod
+    def _level(net: torch.nn.Module, cfg: TrainConfig) -> Level:
+        target = copy.deepcopy(net)
+        for p in target.parameters():
+            p.requires_grad_(False)
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+        return Level(net, target, opt, Replay(cfg.replay), None)
+
+    # ----------------------------------------------------------------------------------------
+    # Phases and losses
+
+    def phase(self, t: int) -> str:
+        for name, n in self.phases:
+            if t < n:
+                return name
+            t -= n
+        return "done"
+
+    def eps(self) -> float:
+        n = self.cfg.online_steps
+        k = self.t - (self.total - n)
+        frac = min(max(k / max(n - 1, 1), 0.0), 1.0)
+        return self.cfg.initial_eps + frac * (self.cfg.eps_end - self.cfg.initial_eps)
+
+    def _load_expert(self) -> None:
+        ds = load_expert(self.layout, self.method.expert, self.cfg.dataset_episodes, self.progress)
+        upper, lower = expert_transitions(
+            self.layout, self.method, ds, self.cfg.dataset_episodes, self.cfg.upper_period
+        )
+        self.upper.expert = Replay.of(upper)
+        self.lower.expert = Replay.of(lower)
+
+    def _sample(self, level: Level, online: bool) -> dict[str, torch.Tensor] | None:
+        n = self.cfg.batch_size
+        if not online:
+            return level.expert.sample(n, self.rng) if level.expert else None
+        if len(level.online) < n // 4:
+            return None
+        if level.expert is None:
+            return level.online.sample(n, self.rng)
+        a, b = level.expert.sample(n // 2, self.rng), level.online.sample(n - n // 2, self.rng)
+        return {k: torch.cat([a[k], b[k]]) for k in a}
+
+    def _loss(self, level: Level, batch: dict[str, torch.Tensor], phase: str) -> torch.Tensor:
+        upper = level is self.upper
+        gamma = self.cfg.gamma_upper if upper else self.cfg.gamma_lower
+        if upper:
+            q = level.net(batch["x"])
+            mask = batch["mask"]
+        else:
+            q = level.net(batch["pos"], batch["goal"])
+            mask = self.lower_mask.expand_as(q)
+        qm = masked(q, mask)
+        a = batch["action"]
+        if phase == "bc":
+            return F.cross_entropy(qm, a)
+        qa = q.gather(1, a[:, None])[:, 0]
+        with torch.no_grad():
+            if upper:
+                nmask = batch["next_mask"]
+                nxt = level.net(batch["next_x"])
+                tq = level.target(batch["next_x"])
+            else:
+                nxt = level.net(batch["next_pos"], batch["goal"])
+                nmask = mask
+                tq = level.target(batch["next_pos"], batch["goal"])
+            best = masked(nxt, nmask).argmax(1)
+            y = (
+                batch["reward"].float()
+                + gamma * (~batch["done"]).float() * tq.gather(1, best[:, None])[:, 0]
+            )
+        loss = F.smooth_l1_loss(qa, y)
+        if self.method.cql:
+            loss = loss + self.cfg.cql_alpha * (torch.logsumexp(qm, 1) - qa).mean()
+        return loss
+
+    def _update(self, level: Level, phase: str) -> float | None:
+        batch = self._sample(level, online=phase == "online")
+        if batch is None:
+            return None
+        loss = self._loss(level, batch, phase)
+        level.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(level.net.parameters(), 10.0)
+        level.opt.step()
+        return float(loss.detach())
+
+    # ----------------------------------------------------------------------------------------
+    # Online play
+
+    def _new_maps(self, k: int) -> list:
+        seeds = self.rng.integers(*TRAIN_MAP_SEEDS, size=k)
+        return [generate_map(self.layout, int(s)) for s in seeds]
+
+    def _start_online(self) -> None:
+        b, f = self.cfg.envs, upper_dim(self.layout)
+        self.state = init_state(self.layout, self._new_maps(b))
+        self.controller.begin(b)
+        n1 = self.layout.board.num_items + 1
+        p = self.cfg.upper_period
+        self.seg = {
+            "open": np.zeros(b, bool),
+            "x": np.zeros((b, f), np.float32),
+            "mask": np.zeros((b, n1), bool),
+            "choice": np.zeros(b, np.int64),
+            "rsum": np.zeros(b, np.float64),
+            "inv0": np.zeros(b, np.float64),
+            # the lower steps of the open segment, for hindsight relabelling
+            "n": np.zeros(b, np.int64),
+            "pos": np.zeros((b, p), np.int64),
+            "action": np.zeros((b, p), np.int64),
+            "reward": np.zeros((b, p), np.float32),
+            "next_pos": np.zeros((b, p), np.int64),
+        }
+
+    def _close_segments(self, slots: np.ndarray, next_x: np.ndarray, next_mask: np.ndarray,
+                        done: bool) -> None:  # fmt: skip
+        seg, state = self.seg, self.state
+        assert state is not None
+        slots = slots[seg["open"][slots]]
+        if len(slots) == 0:
+            return
+        goal = max(float(self.layout.goal_score), 1.0)
+        progress = (state.inventory[slots] - seg["inv0"][slots]) / goal
+        self.upper.online.add(
+            {
+                "x": seg["x"][slots],
+                "mask": seg["mask"][slots],
+                "action": seg["choice"][slots],
+                "reward": upper_reward(self.method, seg["rsum"][slots], progress).astype(
+                    np.float32
+                ),
+                "next_x": next_x,
+                "next_mask": next_mask,
+                "done": np.full(len(slots), done),
+            }
+        )
+        seg["open"][slots] = False
+
+    def _online_step(self) -> None:
+        state, seg, cfg = self.state, self.seg, self.cfg
+        assert state is not None
+        n = self.layout.board.num_items
+        obs = observe(state)
+        actions, _, dec = self.controller.act(obs, self.eps(), self.rng)
+        new = np.flatnonzero(dec.need)
+        # A new decision ends the slot's open segment and opens the next.
+        still = new[seg["open"][new]]
+        self._close_segments(still, dec.features[still], dec.mask[still], done=False)
+        seg["open"][new] = True
+        seg["x"][new], seg["mask"][new] = dec.features[new], dec.mask[new]
+        seg["choice"][new] = dec.choice[new]
+        seg["rsum"][new] = 0.0
+        seg["inv0"][new] = state.inventory[new]
+        seg["n"][new] = 0
+        pos = state.pos.copy()
+        out = step(state, actions)
+        reward = out["reward"]
+        seg["rsum"] += reward
+        ended = out["terminated"] | out["truncated"]
+        choice = dec.choice
+        reached = np.where(choice < n, out["picked"] == choice, state.pos == state.start)
+        live = np.flatnonzero(dec.lower)
+        r_l = lower_reward(reached[live], reward[live].astype(np.float32))
+        if self.rnd is not None:
+            with torch.no_grad():
+                bonus = self.rnd(torch.from_numpy(state.pos[live])).numpy()
+            r_l = r_l + cfg.rnd_weight * bonus.astype(np.float32)
+        self.lower.online.add(
+            {
+                "pos": pos[live],
+                "goal": dec.goal_cell[live],
+                "action": actions[live],
+                "reward": r_l.astype(np.float32),
+                "next_pos": state.pos[live].copy(),
+                "done": reached[live] | ended[live],
+            }
+        )
+        if cfg.her:
+            self._hindsight(live, pos, actions, reward, out["picked"], choice, dec.goal_cell)
+        # Finished episodes: close their segments, start new maps.
+        done_slots = np.flatnonzero(ended)
+        if len(done_slots):
+            self._close_segments(
+                done_slots, seg["x"][done_slots], seg["mask"][done_slots], done=True
+            )
+            reset_slots(state, done_slots, self._new_maps(len(done_slots)))
+            self.controller.reset(done_slots)
+
+    def _hindsight(self, live: np.ndarray, pos: np.ndarray, actions: np.ndarray,
+                   reward: np.ndarray, picked: np.ndarray, choice: np.ndarray,
+                   goal_cell: np.ndarray) -> None:  # fmt: skip
+        """Relabel the open segment's lower steps with an item picked on the way (HER)."""
+        seg, state = self.seg, self.state
+        assert state is not None
+        k = np.minimum(seg["n"][live], self.cfg.upper_period - 1)
+        seg["pos"][live, k], seg["action"][live, k] = pos[live], actions[live]
+        seg["reward"][live, k], seg["next_pos"][live, k] = reward[live], state.pos[live]
+        seg["n"][live] = k + 1
+        for b in live[(picked[live] >= 0) & (picked[live] != choice[live])]:
+            m = int(seg["n"][b])
+            hit = np.zeros(m, bool)
+            hit[-1] = True
+            goal = np.full(m, state.item_cells[b, picked[b]], np.int64)
+            self.lower.online.add(
+                {
+                    "pos": seg["pos"][b, :m].copy(),
+                    "goal": goal,
+                    "action": seg["action"][b, :m].copy(),
+                    "reward": lower_reward(hit, seg["reward"][b, :m]).astype(np.float32),
+                    "next_pos": seg["next_pos"][b, :m].copy(),
+                    "done": hit,
+                }
+            )
+
+    # ----------------------------------------------------------------------------------------
+    # Evaluation, curves, checkpoints
+
+    def evaluate(self) -> dict[str, float]:
+        """The greedy agent on the validation maps: success, mean return, speed wrt optimal."""
+        ctrl = Controller(
+            self.layout,
+            self.method,
+            self.upper.net,
+            self.lower.net,
+            self.cfg.upper_period,  # type: ignore[arg-type]
+        )
+        ctrl.begin(len(self.val_maps))
+
+        def policy(state: State) -> tuple[np.ndarray, np.ndarray]:
+            actions, subgoals, _ = ctrl.act(observe(state))
+            return actions, subgoals
+
+        roll = run_batch(self.layout, self.val_maps, policy)
+        success = roll.success
+        speed = np.where(success, self.val_optimal / np.maximum(roll.lengths, 1), 0.0)
+        return {
+            "val_success": float(success.mean()),
+            "val_return": float(roll.returns.mean()),
+            "val_speed": float(speed.mean()),
+        }
+
+    def _training_info(self, complete: bool) -> dict[str, Any]:
+        last = self.curves[-1] if self.curves else {}
+        return {
+            "complete": complete,
+            "steps_done": self.t,
+            "steps_total": self.total,
+            "seconds": round(self.elapsed, 2),
+            "torch": torch.__version__,
+            "validation": {k: last.get(k) for k in ("val_success", "val_return", "val_speed")},
+        }
+
+    def save(self, complete: bool) -> None:
+        checkpoints.save_checkpoint(
+            self.folder,
+            self.cfg,
+            self.upper.net,
+            self.lower.net,
+            self._training_info(complete),  # type: ignore[arg-type]
+        )
+        write_curves(self.folder, self.curves, f"{self.method.label} on {self.layout.name}, "
+                     f"seed {self.cfg.seed}")  # fmt: skip
+        if complete:
+            checkpoints.remove_resume(self.folder)
+        else:
+            checkpoints.save_resume(self.folder, self.state_dict())
+
+    def state_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "config": self.cfg.to_dict(),
+            "t": self.t,
+            "updates": self.updates,
+            "elapsed": self.elapsed,
+            "curves": self.curves,
+            "losses": self.losses,
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+        for name, level in (("upper", self.upper), ("lower", self.lower)):
+            d[name] = {
+                "net": level.net.state_dict(),
+                "target": level.target.state_dict(),
+                "opt": level.opt.state_dict(),
+                "online": level.online.state_dict(),
+            }
+        if self.rnd is not None and self.rnd_opt is not None:
+            d["rnd"] = {"net": self.rnd.state_dict(), "opt": self.rnd_opt.state_dict()}
+        if self.state is not None:
+            s = self.state
+            d["env"] = {
+                "slots": {k: s.slots[k].copy() for k in SLOT_DTYPE.names or ()},
+                **{k: getattr(s, k) for k in ("item_cells", "item_types", "cell_item",
+                                               "present", "known", "values", "history")},
+                "choice": self.controller.choice,
+                "age": self.controller.age,
+                "seg": self.seg,
+            }  # fmt: skip
+        return d
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        where = self.folder / checkpoints.RESUME_JSON
+        saved, now = TrainConfig.from_dict(d["config"], str(where)).to_dict(), self.cfg.to_dict()
+        diff = [k for k, v in saved.items() if now[k] != v and k != "resume"]
+        if diff:
+            raise ConfigError(
+                f"{where}: the stopped run had a different "
+                f"config (field(s) {', '.join(diff)}); resume with the same flags"
+            )
+        self.t, self.updates, self.elapsed = d["t"], d["updates"], d["elapsed"]
+        self.curves, self.losses = d["curves"], d["losses"]
+        for name, level in (("upper", self.upper), ("lower", self.lower)):
+            level.net.load_state_dict(d[name]["net"])
+            level.target.load_state_dict(d[name]["target"])
+            level.opt.load_state_dict(d[name]["opt"])
+            level.online.load_state_dict(d[name]["online"])
+        if self.rnd is not None and self.rnd_opt is not None:
+            self.rnd.load_state_dict(d["rnd"]["net"])
+            self.rnd_opt.load_state_dict(d["rnd"]["opt"])
+        if "env" in d:
+            env = d["env"]
+            self._start_online()
+            s = self.state
+            assert s is not None
+            for k, v in env["slots"].items():
+                s.slots[k] = v
+            for k in ("item_cells", "item_types", "cell_item", "present", "known", "values",
+                      "history"):  # fmt: skip
+                getattr(s, k)[...] = env[k]
+            self.controller.choice[...] = env["choice"]
+            self.controller.age[...] = env["age"]
+            for k, v in env["seg"].items():
+                self.seg[k][...] = v
+        # Last: starting the online batch above draws maps from the generator.
+        self.rng.bit_generator.state = d["rng"]
+        torch.set_rng_state(d["torch_rng"])
+
+    def run(self, stop_at: int | None = None) -> Path:
+        """Train to the end (or to step ``stop_at``, leaving a resumable run); the folder."""
+        if self.cfg.resume:
+            self.load_state_dict(checkpoints.load_resume(self.folder))
+        elif (self.folder / checkpoints.RESUME_JSON).exists():
+            raise ConfigError(
+                f"{self.folder}: holds a stopped run; pass --resume to continue it, or choose "
+                "another --out"
+            )
+        if self.uses_expert:
+            self._load_expert()
+        t0 = time.perf_counter() - self.elapsed
+        end = self.total if stop_at is None else min(stop_at, self.total)
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} {task.fields[info]}"),
+            TimeElapsedColumn(),
+        )
+        losses = self.losses
+        with Progress(*columns, disable=not self.progress, transient=False) as bar:
+            desc = f"{self.method.label} {self.layout.name} s{self.cfg.seed}"
+            task = bar.add_task(desc, total=self.total, completed=self.t, info="")
+            while self.t < end:
+                phase = self.phase(self.t)
+                if phase == "online":
+                    if self.state is None:
+                        self._start_online()
+                    self._online_step()
+                for name, level in (("upper", self.upper), ("lower", self.lower)):
+                    loss = self._update(level, phase)
+                    if loss is not None:
+                        losses[name].append(loss)
+                if self.rnd is not None and phase == "online" and self.rnd_opt is not None:
+                    b = self.lower.online.sample(self.cfg.batch_size, self.rng)
+                    rnd_loss = self.rnd(b["next_pos"]).mean()
+                    self.rnd_opt.zero_grad(set_to_none=True)
+                    rnd_loss.backward()
+                    self.rnd_opt.step()
+                self.updates += 1
+                if self.updates % self.cfg.target_every == 0:
+                    for level in (self.upper, self.lower):
+                        level.target.load_state_dict(level.net.state_dict())
+                self.t += 1
+                self.elapsed = time.perf_counter() - t0
+                if self.t % self.cfg.eval_every == 0 or self.t == self.total:
+                    row = {"step": self.t, "phase": phase, "eps": round(self.eps(), 4),
+                           "elapsed_s": round(self.elapsed, 2), **self.evaluate()}  # fmt: skip
+                    for name in losses:
+                        row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else None
+                        losses[name].clear()
+                    self.curves.append(row)
+                    bar.update(task, info=f"val success {row['val_success']:.2f}")
+                bar.update(task, completed=self.t)
+                over_time = self.elapsed > self.cfg.time_limit_s
+                if (self.t % self.cfg.checkpoint_every == 0 and self.t < self.total) or over_time:
+                    self.save(complete=False)
+                if over_time and self.t < self.total:
+                    print(
+                        f"time limit {self.cfg.time_limit_s:.0f} s reached at step {self.t}/"
+                        f"{self.total}: saved; continue with --resume and a larger "
+                        "--time-limit-s",
+                        file=sys.stderr,
+                    )
+                    return self.folder
+        self.save(complete=self.t >= self.total)
+        return self.folder
+
+
+def write_curves(folder: Path, rows: list[dict[str, Any]], title: str) -> None:
+    """``curves.csv`` and ``curves.png`` (validation success and speed, losses) of a run."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "curves.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, CURVE_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in CURVE_FIELDS})
+    if not rows:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["step"] for r in rows]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax1.plot(steps, [r["val_success"] for r in rows], label="success")
+    ax1.plot(steps, [r["val_speed"] for r in rows], label="speed wrt optimal")
+    ax1.set_ylim(-0.02, 1.02)
+    ax1.set_xlabel("step")
+    ax1.legend()
+    ax1.set_title("validation maps")
+    for name in ("loss_upper", "loss_lower"):
+        pts = [(r["step"], r[name]) for r in rows if r.get(name) is not None]
+        if pts:
+            ax2.plot(*zip(*pts, strict=True), label=name.removeprefix("loss_"))
+    ax2.set_yscale("log")
+    ax2.set_xlabel("step")
+    ax2.set_title("loss")
+    ax2.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(folder / "curves.png", dpi=80)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig, progress: bool = True) -> Path:
+    """Run ``cfg`` to the end; returns the checkpoint folder."""
+    return Trainer(cfg, progress).run()
+
+
+def cli_main(argv: list[str]) -> int:
+    import tyro
+
+    try:
+        cfg = tyro.cli(TrainConfig, args=argv, prog="recallgrid train")
+        folder = train(cfg)
+    except ConfigError as e:
+        print(f"recallgrid train: {e}", file=sys.stderr)
+        return 2
+    info = json.loads((folder / checkpoints.CONFIG).read_text())["training"]
+    print(f"checkpoint: {folder} ({info['seconds']} s, validation {info['validation']})")
+    return 0
