@@ -66,7 +66,7 @@ def save_checkpoint(
         "method": cfg.spec.name,
         "label": cfg.spec.label,
         "layout": cfg.layout,
-        "train": cfg.to_dict(),
+        "train": cfg.to_dict() | {"resume": False},
         "training": training,
     }
     text = json.dumps(config, indent=2, sort_keys=True) + "\n"

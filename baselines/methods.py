@@ -86,11 +86,11 @@ class TrainConfig:
     """Seeds torch, exploration and the training maps; the same seed gives the same weights."""
     out: Path | None = None
     """Checkpoint folder (default: checkpoints/<layout>/<method>/seed<S>)."""
-    bc_steps: int = 1500
+    bc_steps: int = 1000
     """Behavioural-cloning gradient steps on the expert dataset (methods with BC)."""
-    offline_steps: int = 1500
+    offline_steps: int = 1000
     """Offline CQL gradient steps on the expert dataset after BC (methods with CQL)."""
-    online_steps: int = 2000
+    online_steps: int = 1500
     """Online steps: each steps every training map once and makes one update per level."""
     envs: int = 32
     """Training maps stepped at once through the batched core."""
@@ -100,7 +100,7 @@ class TrainConfig:
     """Transitions per gradient step."""
     lr: float = 5e-4
     """Adam learning rate of both policies."""
-    hidden: int = 256
+    hidden: int = 128
     """Width of the two hidden layers of each Q-network."""
     gamma_upper: float = 0.9
     """Discount per upper decision (one subgoal)."""

@@ -27,14 +27,44 @@ def paper_rows() -> list[dict[str, str]]:
     return list(csv.DictReader(text.splitlines()))
 
 
+METRICS = ("success_rate", "low_success_rate", "rewards_per_episode", "speed_wrt_optimal")
+
+
 def load_scores(scores_dir: Path) -> list[dict[str, Any]]:
-    """Every score file (a scorer ``summary.json``) in ``scores_dir``, by file name."""
+    """Every score file (a scorer ``summary.json``) in ``scores_dir``, by file name, then the
+    trained baselines of ``scores_dir/baselines/<method>/<layout>-seed<S>.json``, one entry per
+    method with the per-seed summaries of each layout under ``seeds``."""
     docs = []
     for path in sorted(scores_dir.glob("*.json")):
         doc = json.loads(path.read_text())
         doc.setdefault("method", path.stem)
         docs.append(doc)
+    order = {name: i for i, name in enumerate(BASELINE_ORDER)}
+    folders = sorted((scores_dir / "baselines").glob("*/"), key=lambda p: order.get(p.name, 99))
+    for folder in folders:
+        seeds: dict[str, list[dict[str, Any]]] = {}
+        label = folder.name
+        for path in sorted(folder.glob("*.json")):
+            doc = json.loads(path.read_text())
+            label = doc.get("method", label)
+            for lay, summary in doc["layouts"].items():
+                seeds.setdefault(lay, []).append(summary)
+        docs.append({"method": label, "seeds": seeds, "layouts": {}})
     return docs
+
+
+# The paper's row order (baselines.methods names).
+BASELINE_ORDER = ("base", "cql", "cql-star", "cql-r", "cql-star-r", "ip", "ip-mr", "rh-mr")
+
+
+def seed_stats(summaries: list[dict[str, Any]], key: str) -> tuple[float, float] | None:
+    """(mean, std) of one metric over seeds (None if no seed has it)."""
+    vals = [s[key] for s in summaries if s.get(key) is not None]
+    if not vals:
+        return None
+    mean = sum(vals) / len(vals)
+    std = (sum((v - mean) ** 2 for v in vals) / len(vals)) ** 0.5
+    return mean, std
 
 
 def _cell(value: Any, ci: Any = None, digits: int = 3) -> str:
@@ -57,13 +87,24 @@ def render(scores: list[dict[str, Any]]) -> str:
         "(`-v0` sets), with 95% intervals (Wilson for rates, bootstrap for means). *Privileged*",
         "rows read hidden values and are references, not results. Rows marked *paper* are the",
         "figures the paper reports on its own, unpublished maps: the same methods on the same kind",
-        "of task, not the same maps.",
+        "of task, not the same maps. Rows with *seeds* are the trained baselines (`checkpoints/`):",
+        "mean ± standard deviation over training seeds.",
         "",
     ]
     for lay in LAYOUT_NAMES:
         out += [f"## {TITLES[lay]}", "", f"![{TITLES[lay]}](leaderboard/plots/{lay}.png)", ""]
         out += [HEADER, "|---|---|---|---|---|"]
         for doc in scores:
+            if lay in doc.get("seeds", {}):
+                runs = doc["seeds"][lay]
+                cells = []
+                for key in METRICS:
+                    st = seed_stats(runs, key)
+                    digits = 2 if key == "rewards_per_episode" else 3
+                    cells.append("—" if st is None else f"{st[0]:.{digits}f} ± {st[1]:.{digits}f}")
+                name = f"{doc['method']} ({len(runs)} seeds)"
+                out.append(f"| {name} | " + " | ".join(cells) + " |")
+                continue
             s = doc["layouts"].get(lay)
             if s is None:
                 continue
@@ -101,7 +142,13 @@ def plot(scores: list[dict[str, Any]], layout: str, path: Path) -> None:
     names, success, speed, colors = [], [], [], []
     for doc in scores:
         s = doc["layouts"].get(layout)
-        if s:
+        runs = doc.get("seeds", {}).get(layout)
+        if runs:
+            names.append(doc["method"])
+            success.append(seed_stats(runs, "success_rate")[0])  # type: ignore[index]
+            speed.append(seed_stats(runs, "speed_wrt_optimal")[0])  # type: ignore[index]
+            colors.append("tab:green")
+        elif s:
             names.append(doc["method"])
             success.append(s["success_rate"])
             speed.append(s["speed_wrt_optimal"])
@@ -121,7 +168,10 @@ def plot(scores: list[dict[str, Any]], layout: str, path: Path) -> None:
         ax.set_xlim(0, 1.05)
         ax.invert_yaxis()
     axes[0].set_yticks(range(len(names)), names)
-    fig.suptitle(f"RecallGrid — {TITLES[layout]} (blue: RecallGrid maps, grey: the paper)")
+    fig.suptitle(
+        f"RecallGrid — {TITLES[layout]} (blue: references, green: trained baselines, "
+        "mean over seeds; grey: the paper)"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90, metadata={"Software": None})
