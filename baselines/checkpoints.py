@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +29,10 @@ from baselines.features import upper_dim
 from baselines.methods import ConfigError, TrainConfig
 from baselines.networks import LowerQ, UpperQ
 from benchmark.layouts import Layout
+from benchmark.rules import State
 
 ARCHITECTURE = "baselines.hdqn"
+ARCHITECTURES = (ARCHITECTURE, "baselines.rl2")
 FORMAT_VERSION = 1
 CONFIG, WEIGHTS = "config.json", "model.safetensors"
 RESUME_JSON, RESUME_TENSORS = "resume.json", "resume.safetensors"
@@ -42,38 +45,49 @@ def build_networks(layout: Layout, hidden: int) -> tuple[UpperQ, LowerQ]:
     )
 
 
-def _atomic(path: Path, write: Any) -> None:
+def atomic_write(path: Path, write: Any) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
 
 
+def write_checkpoint(
+    folder: Path, tensors: dict[str, torch.Tensor], config: dict[str, Any]
+) -> None:
+    """Write ``model.safetensors`` then ``config.json`` (each atomically)."""
+    tensors = {k: v.contiguous() for k, v in tensors.items()}
+    atomic_write(folder / WEIGHTS, lambda p: save_file(tensors, str(p), metadata={"format": "pt"}))
+    config = {"format_version": FORMAT_VERSION} | config
+    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
+    atomic_write(folder / CONFIG, lambda p: p.write_text(text))
+
+
 def save_checkpoint(
     folder: Path, cfg: TrainConfig, upper: UpperQ, lower: LowerQ, training: dict[str, Any]
 ) -> None:
-    """Write ``model.safetensors`` then ``config.json`` (each atomically)."""
-    tensors = {f"upper.{k}": v.contiguous() for k, v in upper.state_dict().items()}
-    tensors |= {f"lower.{k}": v.contiguous() for k, v in lower.state_dict().items()}
-    _atomic(folder / WEIGHTS, lambda p: save_file(tensors, str(p), metadata={"format": "pt"}))
+    """A hierarchical agent's checkpoint."""
+    tensors = {f"upper.{k}": v for k, v in upper.state_dict().items()}
+    tensors |= {f"lower.{k}": v for k, v in lower.state_dict().items()}
     config = {
         "architecture": ARCHITECTURE,
-        "format_version": FORMAT_VERSION,
         "method": cfg.spec.name,
         "label": cfg.spec.label,
         "layout": cfg.layout,
         "train": cfg.to_dict() | {"resume": False},
         "training": training,
     }
-    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
-    _atomic(folder / CONFIG, lambda p: p.write_text(text))
+    write_checkpoint(folder, tensors, config)
 
 
 def read_config(folder: Path) -> dict[str, Any]:
+    """``config.json`` of a checkpoint, checked for the fields every architecture has."""
     path = Path(folder) / CONFIG
     try:
         config = json.loads(path.read_text())
@@ -88,51 +102,64 @@ def read_config(folder: Path) -> dict[str, Any]:
             raise ConfigError(f"{path}: missing field {field!r}")
         if not isinstance(config[field], want):
             raise ConfigError(f"{path}: field {field!r} must be a {want.__name__}")
-    if config["architecture"] != ARCHITECTURE:
+    if config["architecture"] not in ARCHITECTURES:
         raise ConfigError(
             f"{path}: field 'architecture' is {config['architecture']!r}; "
-            f"this version of baselines knows {ARCHITECTURE!r}"
+            f"this version of baselines knows {', '.join(map(repr, ARCHITECTURES))}"
         )
     if config["format_version"] != FORMAT_VERSION:
         raise ConfigError(
             f"{path}: field 'format_version' is {config['format_version']}, "
             f"expected {FORMAT_VERSION}"
         )
-    config["train"] = TrainConfig.from_dict(config["train"], where=f"{path}: field 'train'")
     return config
 
 
-def load_networks(folder: Path, layout: Layout) -> tuple[TrainConfig, UpperQ, LowerQ]:
-    """The training config and the two networks of a checkpoint, for ``layout``."""
-    folder = Path(folder)
-    config = read_config(folder)
-    cfg: TrainConfig = config["train"]
-    if cfg.layout != layout.name:
+def check_layout(folder: Path, trained_on: str, layout: Layout) -> None:
+    if trained_on != layout.name:
         raise ConfigError(
-            f"{folder / CONFIG}: trained on layout {cfg.layout!r}, scored on {layout.name!r}"
+            f"{Path(folder) / CONFIG}: trained on layout {trained_on!r}, scored on {layout.name!r}"
         )
-    upper, lower = build_networks(layout, cfg.hidden)
-    weights = folder / WEIGHTS
+
+
+def load_weights(path: Path, nets: dict[str, torch.nn.Module]) -> None:
+    """Load ``path`` strictly into ``nets`` (keys ``<prefix><parameter>``)."""
     try:
-        tensors = load_file(str(weights))
+        tensors = load_file(str(path))
     except FileNotFoundError:
-        raise ConfigError(f"{weights}: no such file") from None
+        raise ConfigError(f"{path}: no such file") from None
     except Exception as e:  # safetensors raises its own error types for corrupt files
-        raise ConfigError(f"{weights}: cannot read safetensors: {e}") from None
-    for prefix, net in (("upper.", upper), ("lower.", lower)):
+        raise ConfigError(f"{path}: cannot read safetensors: {e}") from None
+    for prefix, net in nets.items():
         part = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
         try:
             net.load_state_dict(part, strict=True)
         except RuntimeError as e:
-            raise ConfigError(f"{weights}: weights do not fit the config: {e}") from None
-    upper.eval()
-    lower.eval()
+            raise ConfigError(f"{path}: weights do not fit the config: {e}") from None
+        net.eval()
+
+
+def load_networks(folder: Path, layout: Layout) -> tuple[TrainConfig, UpperQ, LowerQ]:
+    """The training config and the two networks of a hierarchical checkpoint, for ``layout``."""
+    folder = Path(folder)
+    config = read_config(folder)
+    if config["architecture"] != ARCHITECTURE:
+        raise ConfigError(f"{folder / CONFIG}: not a {ARCHITECTURE} checkpoint")
+    cfg = TrainConfig.from_dict(config["train"], where=f"{folder / CONFIG}: field 'train'")
+    check_layout(folder, cfg.layout, layout)
+    upper, lower = build_networks(layout, cfg.hidden)
+    load_weights(folder / WEIGHTS, {"upper.": upper, "lower.": lower})
     return cfg, upper, lower
 
 
-def load_policy(folder: Path, layout: Layout) -> HierarchicalPolicy:
+def load_policy(folder: Path, layout: Layout) -> Any:
     """A saved agent as a submission (what the scorer calls for a checkpoint folder)."""
     torch.set_num_threads(1)
+    config = read_config(Path(folder))
+    if config["architecture"] == "baselines.rl2":
+        from baselines.rl2 import load_rl2
+
+        return load_rl2(Path(folder), config, layout)
     cfg, upper, lower = load_networks(folder, layout)
     controller = Controller(layout, cfg.spec, upper, lower, cfg.upper_period)
     return HierarchicalPolicy(controller, name=f"{cfg.spec.label} seed {cfg.seed}")
@@ -171,11 +198,30 @@ def unpack(obj: Any, tensors: dict[str, torch.Tensor]) -> Any:
     return obj
 
 
+def env_state(state: State) -> dict[str, np.ndarray]:
+    """The arrays of a batch of the core (the per-slot record split into its fields)."""
+    out = {f"slots.{k}": state.slots[k].copy() for k in state.slots.dtype.names or ()}
+    for f in fields(state):
+        value = getattr(state, f.name)
+        if isinstance(value, np.ndarray) and f.name not in ("slots", "move"):
+            out[f.name] = value.copy()
+    return out
+
+
+def restore_env(state: State, saved: dict[str, np.ndarray]) -> None:
+    """Overwrite a batch of the same shape with :func:`env_state`'s arrays."""
+    for k, v in saved.items():
+        if k.startswith("slots."):
+            state.slots[k.removeprefix("slots.")] = v
+        else:
+            getattr(state, k)[...] = v
+
+
 def save_resume(folder: Path, state: dict[str, Any]) -> None:
     tensors: dict[str, torch.Tensor] = {}
     meta = pack(state, tensors)
-    _atomic(folder / RESUME_TENSORS, lambda p: save_file(tensors, str(p)))
-    _atomic(folder / RESUME_JSON, lambda p: p.write_text(json.dumps(meta)))
+    atomic_write(folder / RESUME_TENSORS, lambda p: save_file(tensors, str(p)))
+    atomic_write(folder / RESUME_JSON, lambda p: p.write_text(json.dumps(meta)))
 
 
 def load_resume(folder: Path) -> dict[str, Any]:

@@ -142,8 +142,18 @@ class TrainConfig:
             raise ConfigError(
                 f"layout: unknown {self.layout!r}; expected one of {', '.join(LAYOUT_NAMES)}"
             )
-        positive = ("envs", "batch_size", "hidden", "target_every", "upper_period", "replay",
-                    "eval_every", "eval_maps", "checkpoint_every", "dataset_episodes")  # fmt: skip
+        positive = (
+            "envs",
+            "batch_size",
+            "hidden",
+            "target_every",
+            "upper_period",
+            "replay",
+            "eval_every",
+            "eval_maps",
+            "checkpoint_every",
+            "dataset_episodes",
+        )
         for name in positive:
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")

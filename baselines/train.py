@@ -51,12 +51,21 @@ from benchmark.generator import generate_map
 from benchmark.layouts import load_layout
 from benchmark.observation import observe
 from benchmark.rollout import run_batch
-from benchmark.rules import SLOT_DTYPE, State, init_state, reset_slots, step
+from benchmark.rules import State, init_state, reset_slots, step
 
 TRAIN_MAP_SEEDS = (0, 900_000_000)  # online training maps are drawn from this range
 VALIDATION_SEED_START = 900_000_000  # validation maps: training seeds, never evaluation ones
-CURVE_FIELDS = ("step", "phase", "loss_upper", "loss_lower", "eps", "val_success",
-                "val_return", "val_speed", "elapsed_s")  # fmt: skip
+CURVE_FIELDS = (
+    "step",
+    "phase",
+    "loss_upper",
+    "loss_lower",
+    "eps",
+    "val_success",
+    "val_return",
+    "val_speed",
+    "elapsed_s",
+)
 
 
 @dataclass
@@ -227,8 +236,9 @@ class Trainer:
             "next_pos": np.zeros((b, p), np.int64),
         }
 
-    def _close_segments(self, slots: np.ndarray, next_x: np.ndarray, next_mask: np.ndarray,
-                        done: bool) -> None:  # fmt: skip
+    def _close_segments(
+        self, slots: np.ndarray, next_x: np.ndarray, next_mask: np.ndarray, done: bool
+    ) -> None:
         seg, state = self.seg, self.state
         assert state is not None
         slots = slots[seg["open"][slots]]
@@ -301,9 +311,16 @@ class Trainer:
             reset_slots(state, done_slots, self._new_maps(len(done_slots)))
             self.controller.reset(done_slots)
 
-    def _hindsight(self, live: np.ndarray, pos: np.ndarray, actions: np.ndarray,
-                   reward: np.ndarray, picked: np.ndarray, choice: np.ndarray,
-                   goal_cell: np.ndarray) -> None:  # fmt: skip
+    def _hindsight(
+        self,
+        live: np.ndarray,
+        pos: np.ndarray,
+        actions: np.ndarray,
+        reward: np.ndarray,
+        picked: np.ndarray,
+        choice: np.ndarray,
+        goal_cell: np.ndarray,
+    ) -> None:
         """Relabel the open segment's lower steps with an item picked on the way (HER)."""
         seg, state = self.seg, self.state
         assert state is not None
@@ -373,8 +390,11 @@ class Trainer:
             self.lower.net,
             self._training_info(complete),  # type: ignore[arg-type]
         )
-        write_curves(self.folder, self.curves, f"{self.method.label} on {self.layout.name}, "
-                     f"seed {self.cfg.seed}")  # fmt: skip
+        write_curves(
+            self.folder,
+            self.curves,
+            f"{self.method.label} on {self.layout.name}, seed {self.cfg.seed}",
+        )
         if complete:
             checkpoints.remove_resume(self.folder)
         else:
@@ -401,15 +421,12 @@ class Trainer:
         if self.rnd is not None and self.rnd_opt is not None:
             d["rnd"] = {"net": self.rnd.state_dict(), "opt": self.rnd_opt.state_dict()}
         if self.state is not None:
-            s = self.state
             d["env"] = {
-                "slots": {k: s.slots[k].copy() for k in SLOT_DTYPE.names or ()},
-                **{k: getattr(s, k) for k in ("item_cells", "item_types", "cell_item",
-                                               "present", "known", "values", "history")},
+                "core": checkpoints.env_state(self.state),
                 "choice": self.controller.choice,
                 "age": self.controller.age,
                 "seg": self.seg,
-            }  # fmt: skip
+            }
         return d
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
@@ -434,13 +451,8 @@ class Trainer:
         if "env" in d:
             env = d["env"]
             self._start_online()
-            s = self.state
-            assert s is not None
-            for k, v in env["slots"].items():
-                s.slots[k] = v
-            for k in ("item_cells", "item_types", "cell_item", "present", "known", "values",
-                      "history"):  # fmt: skip
-                getattr(s, k)[...] = env[k]
+            assert self.state is not None
+            checkpoints.restore_env(self.state, env["core"])
             self.controller.choice[...] = env["choice"]
             self.controller.age[...] = env["age"]
             for k, v in env["seg"].items():
@@ -495,8 +507,13 @@ class Trainer:
                 self.t += 1
                 self.elapsed = time.perf_counter() - t0
                 if self.t % self.cfg.eval_every == 0 or self.t == self.total:
-                    row = {"step": self.t, "phase": phase, "eps": round(self.eps(), 4),
-                           "elapsed_s": round(self.elapsed, 2), **self.evaluate()}  # fmt: skip
+                    row = {
+                        "step": self.t,
+                        "phase": phase,
+                        "eps": round(self.eps(), 4),
+                        "elapsed_s": round(self.elapsed, 2),
+                        **self.evaluate(),
+                    }
                     for name in losses:
                         row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else None
                         losses[name].clear()
@@ -562,6 +579,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
 def cli_main(argv: list[str]) -> int:
     import tyro
+
+    if argv and argv[0] == "rl2":
+        from baselines.rl2 import cli_main as rl2_main
+
+        return rl2_main(argv[1:])
 
     try:
         cfg = tyro.cli(TrainConfig, args=argv, prog="recallgrid train")

@@ -1,9 +1,9 @@
 """Reproduce the baselines' rows of LEADERBOARD.md: every command behind every number.
 
-    python scripts/baselines.py train    # 8 methods x 4 layouts x 3 seeds into checkpoints/
-    python scripts/baselines.py score    # score every checkpoint on its evaluation set
-    python scripts/baselines.py times    # training time per (method, layout), from the configs
-    python scripts/baselines.py all      # the three, then `recallgrid leaderboard`
+    python scripts/reproduce_baselines.py train    # 8 methods x 4 layouts x 3 seeds into checkpoints/
+    python scripts/reproduce_baselines.py score    # score every checkpoint on its evaluation set
+    python scripts/reproduce_baselines.py times    # training time per (method, layout), from the configs
+    python scripts/reproduce_baselines.py all      # the three, then `recallgrid leaderboard`
 
 ``train`` skips a run whose checkpoint is complete with the same config, and resumes one that
 was stopped; runs spread over local processes through ``benchmark.executor`` (one per core).

@@ -12,6 +12,7 @@ import pytest
 
 from baselines import checkpoints
 from baselines.methods import METHODS, ConfigError, TrainConfig
+from baselines.rl2 import RL2Actor, RL2Config, RL2Trainer
 from baselines.train import Trainer
 from baselines.transitions import expert_transitions
 from benchmark import datasets, score
@@ -205,3 +206,45 @@ def test_score__a_checkpoint_is_scored_through_the_isolation(tmp_path):
             step(state, np.array([policy.act({k: v[0] for k, v in obs.items()})]))
         wins += bool(state.inventory[0] >= layout.goal_score)
     assert s["success_rate"] == pytest.approx(wins / 6)
+
+
+def tiny_rl2(out: Path, **kw) -> RL2Config:
+    base = dict(iterations=4, envs=4, rollout=8, hidden=16, minibatches=2, epochs=2,
+                eval_every=2, eval_maps=4, checkpoint_every=2, layout="cross")  # fmt: skip
+    return RL2Config(out=out, **(base | kw))
+
+
+def test_rl2__trains_resumes_exactly_and_is_scored_through_the_isolation(tmp_path):
+    whole = RL2Trainer(tiny_rl2(tmp_path / "whole"), progress=False).run()
+    split = RL2Trainer(tiny_rl2(tmp_path / "split"), progress=False)
+    split.run(stop_at=3)
+    assert (
+        json.loads((tmp_path / "split" / "config.json").read_text())["training"]["complete"]
+        is False
+    )
+    RL2Trainer(tiny_rl2(tmp_path / "split", resume=True), progress=False).run()
+    assert (whole / "model.safetensors").read_bytes() == (
+        tmp_path / "split" / "model.safetensors"
+    ).read_bytes()
+    # The checkpoint, loaded as a submission, acts as the trainer's own actor does.
+    layout = load_layout("cross")
+    policy = checkpoints.load_policy(whole, layout)
+    m = load_evalset("cross").maps[0]
+    state = init_state(layout, [m])
+    actor = RL2Actor(layout, policy.actor.net, 1)
+    policy.reset({}, {})
+    while not state.done[0]:
+        obs = observe(state)
+        a = policy.act({k: v[0] for k, v in obs.items()})
+        assert a == int(actor.greedy(obs)[0])
+        step(state, np.array([a]))
+    doc = score(str(whole), "cross", episodes=3, workers=1, quiet=True, record=False)
+    s = doc["layouts"]["cross"]
+    assert s["statuses"]["ok"] == 3 and s["low_success_rate"] is None  # no subgoals: n/a
+
+
+def test_rl2__bad_config_is_named(tmp_path):
+    with pytest.raises(ConfigError, match="minibatches: must divide envs"):
+        tiny_rl2(tmp_path, envs=5).validate()
+    with pytest.raises(ConfigError, match="layout: unknown 'moon'"):
+        tiny_rl2(tmp_path, layout="moon").validate()
