@@ -15,8 +15,11 @@ console = Console()
 
 def _score(args: argparse.Namespace) -> int:
     from benchmark.sandbox import Limits, PolicyFailure
-    from benchmark.scoring import format_table, score
+    from benchmark.scoring import ResumeError, format_table, score
 
+    if args.resume and (args.out is None or args.no_record):
+        console.print("[red]--resume needs --out and the recordings (no --no-record)[/red]")
+        return 2
     limits = Limits(
         step_timeout=args.step_timeout,
         episode_timeout=args.episode_timeout,
@@ -31,9 +34,15 @@ def _score(args: argparse.Namespace) -> int:
             workers=args.workers,
             limits=limits,
             record=not args.no_record,
+            resume=args.resume,
         )
     except PolicyFailure as e:
         console.print(f"[red]refused:[/red] {e}")
+        return 2
+    except ResumeError as e:
+        from rich.markup import escape
+
+        console.print(f"[red]not resumed:[/red] {escape(str(e))}", highlight=False)
         return 2
     console.print(format_table(doc))
     if args.out:
@@ -120,6 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--episode-timeout", type=float, default=120.0, help="seconds per episode")
     s.add_argument("--memory-mb", type=int, default=4096, help="policy process memory limit")
     s.add_argument("--no-record", action="store_true", help="write no MCAP/Rerun recordings")
+    s.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a killed run in --out from its recordings (plays only the missing maps)",
+    )
     s.set_defaults(fn=_score)
 
     s = sub.add_parser("play", help="play a policy on seeded maps and print the episodes")

@@ -3,9 +3,10 @@
 :class:`RunRecorder` takes the :class:`~benchmark.episode.EpisodeLog` of each played episode and
 appends it to ``<run_name>.mcap.part`` (one finished, flushed chunk per episode, so a killed run
 leaves every finished episode readable) and ``<run_name>.rrd.part``; ``close()`` publishes
-``<run_name>.mcap`` and ``<run_name>.rrd`` by atomic rename. :func:`read_mcap` reads every
-complete episode back, exactly, from a finished, truncated or ``.part`` file; :func:`rescore`
-recomputes the run's summary with :func:`benchmark.metrics.summarize`.
+``<run_name>.mcap`` and ``<run_name>.rrd`` by atomic rename, ``abort()`` (or an exception out of
+``with RunRecorder(...)``) finishes the files under their ``.part`` names. :func:`read_mcap`
+reads every complete episode back, exactly, from a finished, truncated or ``.part`` file;
+:func:`rescore` recomputes the run's summary with :func:`benchmark.metrics.summarize`.
 
 MCAP topics
 -----------
@@ -54,13 +55,13 @@ default blueprint shows the first episodes as tabs.
 
 from __future__ import annotations
 
-import bisect
 import io
 import json
 import math
+import operator
 import os
 import platform
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -229,34 +230,88 @@ def _array_json(v: np.ndarray) -> str:
     return _dumps(np.asarray(v).tolist())
 
 
-def _walk(ep: EpisodeLog) -> Iterator[tuple[int, np.ndarray]]:
-    """(agent cell, items present) before each step and after the last one."""
-    pos = int(ep.start_cell)
-    present = np.ones(len(ep.item_cells), bool)
-    yield pos, present.copy()
-    for a, p, q in zip(ep.actions, ep.picked, ep.positions, strict=True):
-        if a == RECALL:
-            present[:] = True
-        elif p >= 0:
-            present[p] = False
-        pos = int(q)
-        yield pos, present.copy()
+_DTYPE = operator.attrgetter("dtype")
 
 
-def board_frames(layout: Layout, ep: EpisodeLog, cell: int = IMAGE_CELL) -> np.ndarray:
+def observations_json(obs: list[dict[str, np.ndarray]]) -> list[str]:
+    """Each observation as a JSON object of nested lists (the ``observation`` of a step).
+
+    Most arrays are equal from one step to the next: each key's arrays are compared with the
+    previous step's, bitwise and all at once, and each new content is encoded once.
+    """
+    if not obs:
+        return []
+    keys = list(obs[0])
+    if any(list(o) != keys for o in obs):
+        return [_observation_json(o) for o in obs]
+    columns = []
+    m = len(obs)
+    for k in keys:
+        arrays = list(map(operator.itemgetter(k), obs))
+        dtype, shape = arrays[0].dtype, arrays[0].shape
+        data = b"".join(map(np.ndarray.tobytes, arrays))
+        # (A shape that changes but keeps the size reads back the same: to the episode's spec.)
+        if len(data) != m * arrays[0].nbytes or not all(map(dtype.__eq__, map(_DTYPE, arrays))):
+            return [_observation_json(o) for o in obs]
+        raw = np.frombuffer(data, np.uint8).reshape(m, -1)
+        new = np.ones(m, bool)  # bitwise: -0.0 and NaNs are told apart exactly
+        new[1:] = (raw[1:] != raw[:-1]).any(axis=1) if raw.shape[1] else False
+        rows = np.frombuffer(data, dtype).reshape(m, *shape)[new]
+        if dtype.kind in "iu" or (dtype.kind == "f" and np.isfinite(rows).all()):
+            texts = [f'"{k}":{t}' for t in map(str, rows.tolist())]  # str of lists is JSON
+        else:
+            texts = [f'"{k}":{_array_json(r)}' for r in rows]
+        columns.append(list(map(texts.__getitem__, (np.cumsum(new) - 1).tolist())))
+    return ["{" + ",".join(parts) + "}" for parts in zip(*columns, strict=True)]
+
+
+def _observation_json(o: dict[str, np.ndarray]) -> str:
+    return "{" + ",".join(f'"{k}":{_array_json(v)}' for k, v in o.items()) + "}"
+
+
+def agent_cells(ep: EpisodeLog) -> np.ndarray:
+    """(steps + 1,) int64: the agent's cell before each step and after the last one."""
+    return np.concatenate([[int(ep.start_cell)], np.asarray(ep.positions, np.int64)])
+
+
+def items_present(ep: EpisodeLog) -> np.ndarray:
+    """(steps + 1, items) bool: the items on the board before each step and after the last one.
+
+    A pickup removes an item until the next recall, which puts every item back.
+    """
+    actions = np.asarray(ep.actions, np.int64)
+    picked = np.asarray(ep.picked, np.int64)
+    recall = actions == RECALL
+    epoch = np.concatenate([[0], np.cumsum(recall)])  # recalls before each row
+    present = np.ones((len(actions) + 1, len(ep.item_cells)), bool)
+    for k in np.flatnonzero((picked >= 0) & ~recall).tolist():
+        back = int(np.searchsorted(epoch, epoch[k + 1], side="right"))  # the row after a recall
+        present[k + 1 : back, picked[k]] = False
+    return present
+
+
+def board_frames(
+    layout: Layout, ep: EpisodeLog, cell: int = IMAGE_CELL, buffer: np.ndarray | None = None
+) -> np.ndarray:
     """(steps + 1, rows * cell, cols * cell, 3) uint8: the board before each step, then after.
 
-    Same picture and colours as :func:`benchmark.render.render_rgb`, drawn from the log.
+    The colours of :func:`benchmark.render.render_rgb`, drawn from the log: an item is a square
+    inset by ``cell // 5`` pixels, the agent one inset by a pixel more (but at least a pixel wide,
+    so that it shows in small frames too). With ``buffer`` (large enough, of the frames' shape
+    past its first axis) the frames are drawn into it, and a view of it is returned.
     """
     board = layout.board
     tiles = np.where(board.walls[..., None], WALL_RGB, FLOOR_RGB).astype(np.uint8)
     sr, sc = divmod(int(ep.start_cell), board.cols)
     tiles[sr, sc] = START_RGB
     bg = np.repeat(np.repeat(tiles, cell, axis=0), cell, axis=1)
-    walk = list(_walk(ep))
-    frames = np.broadcast_to(bg, (len(walk), *bg.shape)).copy()
+    present = items_present(ep)
+    if buffer is None or len(buffer) < len(present) or buffer.shape[1:] != bg.shape:
+        frames = np.empty((len(present), *bg.shape), np.uint8)
+    else:
+        frames = buffer[: len(present)]
+    frames[:] = bg
     pad = max(cell // 5, 1)
-    present = np.array([p for _, p in walk], bool).reshape(len(walk), len(ep.item_cells))
     for i, (flat, t) in enumerate(zip(ep.item_cells, ep.item_types, strict=True)):
         r, c = divmod(int(flat), board.cols)
         frames[
@@ -264,12 +319,13 @@ def board_frames(layout: Layout, ep: EpisodeLog, cell: int = IMAGE_CELL) -> np.n
             r * cell + pad : (r + 1) * cell - pad,
             c * cell + pad : (c + 1) * cell - pad,
         ] = TYPE_COLORS[int(t)]
-    inset = pad + 1
-    for k, (pos, _) in enumerate(walk):
-        r, c = divmod(pos, board.cols)
-        frames[
-            k, r * cell + inset : (r + 1) * cell - inset, c * cell + inset : (c + 1) * cell - inset
-        ] = AGENT_RGB
+    inset = max(min(pad + 1, (cell - 1) // 2), 0)
+    size = cell - 2 * inset
+    r, c = np.divmod(agent_cells(ep), board.cols)
+    span = np.arange(size)
+    ys = (r * cell + inset)[:, None, None] + span[None, :, None]
+    xs = (c * cell + inset)[:, None, None] + span[None, None, :]
+    frames[np.arange(len(frames))[:, None, None], ys, xs] = AGENT_RGB
     return frames
 
 
@@ -312,6 +368,8 @@ class _McapWriter:
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         self._layout, self._cell = layout, cell
+        board = layout.board
+        self._frames = np.empty((0, board.rows * cell, board.cols * cell, 3), np.uint8)
         # foxglove-sdk's (Rust) writer holds every channel: our JSON ones and its well-known
         # ones. Chunks are finished by flush() at each episode end; the size bounds long ones.
         self._ctx = foxglove.Context()
@@ -379,18 +437,7 @@ class _McapWriter:
         self._put(TOPIC_EPISODE, t0, _dumps(head).encode())
         self._log(t0, f"episode {index} start: {_dumps(ep.meta)}")
 
-        # Most observation arrays are equal from step to step: encode each content once.
-        cache: dict[tuple[str, bytes], str] = {}
-
-        def obs_json(o: dict[str, np.ndarray]) -> str:
-            parts = []
-            for k, v in o.items():
-                key = (k, v.tobytes())
-                s = cache.get(key)
-                if s is None:
-                    s = cache[key] = f'"{k}":{_array_json(v)}'
-                parts.append(s)
-            return "{" + ",".join(parts) + "}"
+        obs_text = observations_json(obs)
 
         self._put(
             TOPIC_HIDDEN,
@@ -416,14 +463,16 @@ class _McapWriter:
                 f'"subgoal":{int(g)},"picked":{int(p)},"revealed":{"true" if rv else "false"},'
                 f'"inventory":{_num(inv)},"position":{int(pos)}'
             )
-            s = f'{s},"observation":{obs_json(obs[k])}}}' if k < len(obs) else s + "}"
+            s = f'{s},"observation":{obs_text[k]}}}' if k < len(obs) else s + "}"
             put(s.encode(), log_time=t)
         for e in events(ep):
             t = t0 + (e["step"] + 1) * STEP_NS
             self._put(TOPIC_EVENT, t, _dumps({"episode": index, **e}).encode())
             self._log(t, f"episode {index} {event_text(e)}", warn=e["kind"] == "recall")
 
-        frames = board_frames(self._layout, ep, self._cell)
+        if len(self._frames) < n + 1:  # one buffer for every episode's frames
+            self._frames = np.empty((2 * (n + 1), *self._frames.shape[1:]), np.uint8)
+        frames = board_frames(self._layout, ep, self._cell, self._frames)
         _, h, w, _ = frames.shape
         for k in range(len(frames)):
             t = t0 + k * STEP_NS
@@ -447,7 +496,7 @@ class _McapWriter:
             "message": ep.message,
             "record": ep.record(),
         }
-        finals = ",".join(obs_json(o) for o in obs[n:])
+        finals = ",".join(obs_text[n:])
         s = f'{_dumps(end)[:-1]},"final_observations":[{finals}]}}'
         self._put(TOPIC_EPISODE_END, t_end, s.encode())
         self._log(
@@ -462,27 +511,78 @@ class _McapWriter:
         self._w.close()
 
 
-def _strips_array(xy: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> Any:
-    """The rerun LineStrip2D arrow array of the strips ``xy[starts[i]:ends[i]]``."""
-    import pyarrow as pa
-    import rerun as rr
+class _Steps:
+    """A ``step`` index column (rerun's ``TimeColumnLike`` protocol), from int64 numpy."""
 
-    lengths = ends - starts
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
-    idx = np.arange(offsets[-1]) - np.repeat(offsets[:-1] - starts, lengths)
-    flat = np.ascontiguousarray(xy[idx], np.float32).reshape(-1)
-    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
-    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=dtype.value_type)
-    return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dtype)
+    __slots__ = ("array",)
+
+    def __init__(self, steps: Any) -> None:
+        import pyarrow as pa
+
+        self.array = pa.array(np.asarray(steps, np.int64))
+
+    def timeline_name(self) -> str:
+        return "step"
+
+    def as_arrow_array(self) -> Any:
+        return self.array
+
+
+class _Arrow:
+    """A ready arrow array as a rerun component batch (the ``as_arrow_array`` protocol)."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: Any) -> None:
+        self.array = array
+
+    def as_arrow_array(self) -> Any:
+        return self.array
+
+
+def _fields(batches: Any, columns: bool) -> dict[str, tuple[Any, Any, Any]]:
+    """field -> (descriptor, arrow type of one instance, arrow array) of rerun's own batches
+    (``columns``: of an archetype's ``columns()``, whose arrays hold one list per row)."""
+    out = {}
+    for b in batches:
+        d = b.component_descriptor()
+        a = b.as_arrow_array()
+        out[d.component.split(":")[-1]] = (d, a.type.value_type if columns else a.type, a)
+    return out
+
+
+def _vec2(xy: np.ndarray, fsl_type: Any) -> Any:
+    """(N, 2) coordinates as a rerun fixed-size-list (Position2D, Vec2D) arrow array."""
+    import pyarrow as pa
+
+    flat = pa.array(np.ascontiguousarray(xy, np.float32).reshape(-1), fsl_type.value_type)
+    return pa.FixedSizeListArray.from_arrays(flat, type=fsl_type)
+
+
+def _unit_offsets(n: int) -> np.ndarray:
+    return np.arange(n + 1, dtype=np.int32)
+
+
+def _offsets(lengths: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(lengths) + 1, np.int32)
+    np.cumsum(lengths, out=out[1:])
+    return out
 
 
 class _RrdWriter:
-    """The Rerun half of a run: one entity tree per episode on the ``step`` timeline."""
+    """The Rerun half of a run: one entity tree per episode on the ``step`` timeline.
+
+    Each entity of an episode goes out as one ``send_columns`` call. Its arrow arrays are built
+    directly with the descriptors and types that rerun's own archetypes give (taken once, in
+    ``__init__``, from ``rr.Points2D.columns(...)`` and the like), which is what makes a run's
+    ``.rrd`` cheap: the archetype wrappers cost more per call than the data.
+    """
 
     def __init__(self, path: Path, header: dict[str, Any], layout: Layout) -> None:
+        import pyarrow as pa
         import rerun as rr
 
-        self._rr, self._layout = rr, layout
+        self._rr, self._pa, self._layout = rr, pa, layout
         self._rec = rr.RecordingStream("recallgrid", recording_id=header["run_name"])
         self._rec.save(path)
         self._rec.send_recording_name(header["run_name"])
@@ -519,110 +619,201 @@ class _RrdWriter:
             ),
             static=True,
         )
+        board = layout.board
+        self._walls = np.where(board.walls, CLASS_WALL, CLASS_FLOOR).astype(np.uint8)
+        self._image = _fields(rr.SegmentationImage(self._walls).as_component_batches(), False)
+        self._doc = _fields(
+            rr.TextDocument("", media_type=rr.MediaType.MARKDOWN).as_component_batches(), False
+        )
+        self._points = _fields(
+            rr.Points2D.columns(positions=[[0.0, 0.0]], class_ids=[0], radii=[0.0]), True
+        )
+        self._strips = _fields(rr.LineStrips2D.columns(strips=[[[0.0, 0.0], [1.0, 1.0]]]), True)
+        self._scalars = _fields(rr.Scalars.columns(scalars=[0.0]), True)
+        self._textlog = _fields(rr.TextLog.columns(text=["x"], level=["INFO"]), True)
         self._episodes = 0
 
-    def add(self, index: int, ep: EpisodeLog) -> None:
-        rr, rec = self._rr, self._rec
+    def _column(self, fields: dict[str, Any], name: str, values: Any, offsets: np.ndarray) -> Any:
+        return self._rr.ComponentColumn(fields[name][0], _Arrow(values), offsets=offsets)
+
+    def _array(self, fields: dict[str, Any], name: str, values: Any) -> Any:
+        vt = fields[name][1]
+        if isinstance(values, np.ndarray):  # numpy of the exact dtype: pyarrow's fast path
+            return self._pa.array(values.astype(vt.to_pandas_dtype(), copy=False))
+        return self._pa.array(values, type=vt)
+
+    def _vec2(self, fields: dict[str, Any], name: str, xy: np.ndarray) -> Any:
+        return _vec2(xy, fields[name][1])
+
+    def _strips_array(self, xy: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> Any:
+        """The strips ``xy[starts[i]:ends[i]]`` as one LineStrip2D arrow array."""
+        pa, vt = self._pa, self._strips["strips"][1]
+        lengths = ends - starts
+        offsets = _offsets(lengths)
+        idx = np.arange(offsets[-1]) - np.repeat(offsets[:-1] - starts, lengths)
+        return pa.ListArray.from_arrays(offsets, _vec2(xy[idx], vt.value_type), type=vt)
+
+    def columns(self, index: int, ep: EpisodeLog) -> list[tuple[str, list[int], list[Any]]]:
+        """(entity, step of each row, component columns) of every entity of one episode."""
         board = self._layout.board
         root = f"episode/{index}"
         n = len(ep.actions)
-        walk = list(_walk(ep))
+        actions = np.asarray(ep.actions, np.int64)
+        picked = np.asarray(ep.picked, np.int64)
         steps = np.arange(n + 1)
+        one = _unit_offsets(1)
+        out: list[tuple[str, Any, list[Any]]] = []
 
-        seg = np.where(board.walls, CLASS_WALL, CLASS_FLOOR).astype(np.uint8)
+        seg = self._walls.copy()
         sr, sc = divmod(int(ep.start_cell), board.cols)
         seg[sr, sc] = CLASS_START
-        rec.set_time("step", sequence=0)
-        rec.log(f"{root}/board", rr.SegmentationImage(seg))
-        rec.log(
-            f"{root}/info",
-            rr.TextDocument(
-                "```json\n"
-                + json.dumps(
-                    {
-                        "meta": ep.meta,
-                        "hidden_values": list(ep.hidden_values),
-                        "record": ep.record(),
-                    },
-                    indent=2,
-                )
-                + "\n```",
-                media_type=rr.MediaType.MARKDOWN,
-            ),
+        f = self._image
+        buffer = self._pa.ListArray.from_arrays(
+            np.array([0, seg.size], np.int32), self._pa.array(seg.reshape(-1)), type=f["buffer"][1]
+        )
+        out.append(
+            (
+                f"{root}/board",
+                [0],
+                [
+                    self._column(f, "buffer", buffer, one),
+                    self._column(f, "format", f["format"][2], one),
+                ],
+            )
+        )
+        text = (
+            "```json\n"
+            + json.dumps(
+                {"meta": ep.meta, "hidden_values": list(ep.hidden_values), "record": ep.record()},
+                indent=2,
+            )
+            + "\n```"
+        )
+        f = self._doc
+        out.append(
+            (
+                f"{root}/info",
+                [0],
+                [
+                    self._column(f, "text", self._array(f, "text", [text]), one),
+                    self._column(f, "media_type", f["media_type"][2], one),
+                ],
+            )
         )
 
-        cells = np.array([p for p, _ in walk], np.int64)
+        # The agent's cell before each step and after the last one.
+        cells = agent_cells(ep)
         xy = np.stack([cells % board.cols, cells // board.cols], axis=1) + 0.5
-        rec.send_columns(
-            f"{root}/agent",
-            indexes=[rr.TimeColumn("step", sequence=steps)],
-            columns=rr.Points2D.columns(
-                positions=xy, class_ids=np.full(n + 1, CLASS_AGENT), radii=np.full(n + 1, 0.4)
-            ),
+        f, unit = self._points, _unit_offsets(n + 1)
+        out.append(
+            (
+                f"{root}/agent",
+                steps,
+                [
+                    self._column(f, "positions", self._vec2(f, "positions", xy), unit),
+                    self._column(
+                        f, "radii", self._array(f, "radii", np.full(n + 1, 0.4, np.float32)), unit
+                    ),
+                    self._column(
+                        f,
+                        "class_ids",
+                        self._array(f, "class_ids", np.full(n + 1, CLASS_AGENT)),
+                        unit,
+                    ),
+                ],
+            )
         )
 
         # Items: only when the set on the board changes (start, pickups, recalls).
-        icells = np.asarray(ep.item_cells, np.int64)
-        ixy = np.stack([icells % board.cols, icells // board.cols], axis=1) + 0.5
-        iclass = CLASS_ITEM0 + np.asarray(ep.item_types, np.int64)
-        change = [0] + [k + 1 for k in range(n) if ep.actions[k] == RECALL or ep.picked[k] >= 0]
-        masks = [walk[k][1] for k in change]
-        if len(icells):
-            rec.send_columns(
-                f"{root}/items",
-                indexes=[rr.TimeColumn("step", sequence=change)],
-                columns=rr.Points2D.columns(
-                    positions=np.concatenate([ixy[m] for m in masks]),
-                    class_ids=np.concatenate([iclass[m] for m in masks]),
-                    radii=np.full(int(sum(m.sum() for m in masks)), 0.35),
-                ).partition([int(m.sum()) for m in masks]),
+        n_items = len(ep.item_cells)
+        if n_items:
+            change = np.concatenate([[0], np.flatnonzero((actions == RECALL) | (picked >= 0)) + 1])
+            masks = items_present(ep)[change]
+            icells = np.asarray(ep.item_cells, np.int64)
+            ixy = np.stack([icells % board.cols, icells // board.cols], axis=1) + 0.5
+            iclass = CLASS_ITEM0 + np.asarray(ep.item_types, np.int64)
+            rows, which = np.nonzero(masks)
+            counts = masks.sum(axis=1)
+            offs = _offsets(counts)
+            out.append(
+                (
+                    f"{root}/items",
+                    change,
+                    [
+                        self._column(f, "positions", self._vec2(f, "positions", ixy[which]), offs),
+                        self._column(
+                            f,
+                            "radii",
+                            self._array(f, "radii", np.full(len(which), 0.35, np.float32)),
+                            offs,
+                        ),
+                        self._column(
+                            f, "class_ids", self._array(f, "class_ids", iclass[which]), offs
+                        ),
+                    ],
+                )
             )
 
-        # Trail: the path so far as strips, a new strip after each recall; built as one arrow
-        # array (rerun converts a list of strips one by one, which costs more than the rest).
-        cuts = [0] + [k + 1 for k in range(n) if ep.actions[k] == RECALL]
-        starts: list[int] = []
-        ends: list[int] = []
-        per_row: list[int] = []
-        for k in range(n + 1):
-            j = bisect.bisect_right(cuts, k)  # strips of row k: cuts[:j], the last one open
-            starts.extend(cuts[:j])
-            ends.extend(cuts[1:j])
-            ends.append(k + 1)
-            per_row.append(j)
-        rec.send_columns(
-            f"{root}/trail",
-            indexes=[rr.TimeColumn("step", sequence=steps)],
-            columns=rr.LineStrips2D.columns(
-                strips=_strips_array(xy, np.array(starts), np.array(ends))
-            ).partition(per_row),
+        # Trail: the path so far as strips, a new strip after each recall.
+        cuts = np.concatenate([[0], np.flatnonzero(actions == RECALL) + 1])
+        per_row = np.searchsorted(cuts, steps, side="right")  # strips of row k: cuts[:j]
+        row_of = np.repeat(steps, per_row)
+        s = np.arange(int(per_row.sum())) - np.repeat(_offsets(per_row)[:-1], per_row)
+        starts = cuts[s]
+        last = s == per_row[row_of] - 1
+        ends = np.where(last, row_of + 1, cuts[np.minimum(s + 1, len(cuts) - 1)])
+        out.append(
+            (
+                f"{root}/trail",
+                steps,
+                [
+                    self._column(
+                        self._strips,
+                        "strips",
+                        self._strips_array(xy, starts, ends),
+                        _offsets(per_row),
+                    )
+                ],
+            )
         )
 
         if n:
             rewards = np.asarray(ep.rewards, np.float64)
+            subgoals = np.asarray(ep.subgoals, np.float64)
+            f, unit = self._scalars, _unit_offsets(n)
             for name, values, idx in (
-                ("subgoal", np.asarray(ep.subgoals, np.float64), steps[:-1]),
+                ("subgoal", np.where(subgoals == SUBGOAL_NONE, np.nan, subgoals), steps[:-1]),
                 ("inventory", np.asarray(ep.inventory, np.float64), steps[1:]),
                 ("reward", rewards, steps[1:]),
                 ("return", np.cumsum(rewards), steps[1:]),
             ):
-                if name == "subgoal":
-                    values = np.where(values == SUBGOAL_NONE, np.nan, values)
-                rec.send_columns(
-                    f"{root}/scalars/{name}",
-                    indexes=[rr.TimeColumn("step", sequence=idx)],
-                    columns=rr.Scalars.columns(scalars=values),
+                out.append(
+                    (
+                        f"{root}/scalars/{name}",
+                        idx,
+                        [self._column(f, "scalars", self._array(f, "scalars", values), unit)],
+                    )
                 )
         evs = events(ep)
         if evs:
-            rec.send_columns(
-                f"{root}/events",
-                indexes=[rr.TimeColumn("step", sequence=[e["step"] + 1 for e in evs])],
-                columns=rr.TextLog.columns(
-                    text=[event_text(e) for e in evs],
-                    level=["INFO" if e["kind"] == "reveal" else "WARN" for e in evs],
-                ),
+            f, unit = self._textlog, _unit_offsets(len(evs))
+            text = [event_text(e) for e in evs]
+            level = ["INFO" if e["kind"] == "reveal" else "WARN" for e in evs]
+            out.append(
+                (
+                    f"{root}/events",
+                    [e["step"] + 1 for e in evs],
+                    [
+                        self._column(f, "text", self._array(f, "text", text), unit),
+                        self._column(f, "level", self._array(f, "level", level), unit),
+                    ],
+                )
             )
+        return out
+
+    def add(self, index: int, ep: EpisodeLog) -> None:
+        for entity, times, cols in self.columns(index, ep):
+            self._rec.send_columns(entity, indexes=[_Steps(times)], columns=cols)
         self._episodes += 1
 
     def blueprint(self) -> Any:
@@ -711,19 +902,33 @@ class RunRecorder:
         """Finish both files and publish them under their final names (atomic rename)."""
         if self._closed:
             return
+        self._finish()
+        if self._mcap is not None:
+            os.replace(_part(self.mcap_path), self.mcap_path)
+        if self._rrd is not None:
+            os.replace(_part(self.rrd_path), self.rrd_path)
+
+    def abort(self) -> None:
+        """Finish both files but keep their ``.part`` names: the run did not complete (it can be
+        resumed from them, see :mod:`benchmark.scoring`)."""
+        if not self._closed:
+            self._finish()
+
+    def _finish(self) -> None:
         self._closed = True
         if self._mcap is not None:
             self._mcap.close()
-            os.replace(_part(self.mcap_path), self.mcap_path)
         if self._rrd is not None:
             self._rrd.close()
-            os.replace(_part(self.rrd_path), self.rrd_path)
 
     def __enter__(self) -> RunRecorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def _part(path: Path) -> Path:

@@ -27,10 +27,18 @@ from benchmark.recording import (
     TOPIC_LOG,
     TOPIC_STEP,
     RunRecorder,
+    _observation_json,
+    agent_cells,
+    board_frames,
     decoder_factories,
+    event_text,
+    events,
+    items_present,
+    observations_json,
     read_mcap,
     rescore,
 )
+from benchmark.render import AGENT_RGB, TYPE_COLORS
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 LAYOUT = load_layout("maze")
@@ -254,3 +262,126 @@ def test_recorder__mcap_only(tmp_path, episodes):
         rec.add_episode(episodes[0])
     assert [p.name for p in tmp_path.iterdir()] == ["m.mcap"]
     assert shutil.which(RERUN) or os.path.exists(RERUN)
+
+
+def rrd_rows(path):
+    """(entity, component) -> sorted (step, value) of every row of an .rrd's recording store."""
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.startswith("/__properties"):  # start time: differs run to run
+            continue
+        batch = chunk.to_record_batch()
+        steps = batch.column("step").to_pylist() if "step" in batch.schema.names else None
+        for f, col in zip(batch.schema, batch.columns, strict=True):
+            if (f.metadata or {}).get(b"rerun:kind") == b"data":
+                rows = zip(steps or [None] * len(col), col.to_pylist(), strict=True)
+                out.setdefault((chunk.entity_path, f.name), []).extend(rows)
+    return {
+        k: sorted(v, key=lambda r: (-1 if r[0] is None else r[0], repr(r[1])))
+        for k, v in out.items()
+    }
+
+
+def test_rrd__holds_every_view_of_every_episode(run, episodes):
+    rows = rrd_rows(run / "run.rrd")
+    cols = LAYOUT.board.cols
+    for k, ep in enumerate(episodes):
+        root, n = f"/episode/{k}", len(ep.actions)
+        ((step, (seg,)),) = rows[(f"{root}/board", "SegmentationImage:buffer")]
+        assert step == 0 and len(seg) == LAYOUT.board.num_cells
+        assert seg[ep.start_cell] == 2 and {seg[i] for i in np.flatnonzero(LAYOUT.board.walls)} == {
+            1
+        }
+        agent = rows[(f"{root}/agent", "Points2D:positions")]
+        cells = agent_cells(ep)
+        assert agent == [
+            (t, [[cells[t] % cols + 0.5, cells[t] // cols + 0.5]]) for t in range(n + 1)
+        ]
+        trail = dict(rows[(f"{root}/trail", "LineStrips2D:strips")])
+        assert sorted(trail) == list(range(n + 1))
+        assert sum(len(s) for s in trail[n]) == n + 1  # the whole path, broken at recalls
+        assert len(trail[n]) == 1 + ep.actions.count(4)
+        items = dict(rows[(f"{root}/items", "Points2D:positions")])
+        present = items_present(ep)
+        assert all(len(items[t]) == present[t].sum() for t in items) and 0 in items
+        inventory = rows[(f"{root}/scalars/inventory", "Scalars:scalars")]
+        assert inventory == [(t + 1, [v]) for t, v in enumerate(ep.inventory)]
+        assert [v for _, (v,) in rows[(f"{root}/scalars/reward", "Scalars:scalars")]] == ep.rewards
+        assert len(rows[(f"{root}/scalars/subgoal", "Scalars:scalars")]) == n
+        assert len(rows[(f"{root}/scalars/return", "Scalars:scalars")]) == n
+        texts = [text for _, (text,) in rows.get((f"{root}/events", "TextLog:text"), [])]
+        assert sorted(texts) == sorted(event_text(e) for e in events(ep))
+        ((_, (doc,)),) = rows[(f"{root}/info", "TextDocument:text")]
+        assert json.loads(doc.split("\n", 1)[1].rsplit("\n", 1)[0])["record"] == ep.record()
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(run / "run.rrd").blueprints()  # and a blueprint that lays out the views
+    assert (("/", "AnnotationContext:context")) in rows
+
+
+def test_observations_json__equals_encoding_each_observation(episodes):
+    for ep in episodes:
+        assert observations_json(ep.observations) == [_observation_json(o) for o in ep.observations]
+    f = np.array
+    tricky = [
+        {"x": f([0.0, 1.5]), "n": f([1], np.int8), "e": np.zeros((0, 2))},
+        {"x": f([-0.0, 1.5]), "n": f([1], np.int8), "e": np.zeros((0, 2))},  # -0.0 is kept
+        {"x": f([np.nan, np.inf]), "n": f([2], np.int8), "e": np.zeros((0, 2))},
+        {"x": f([np.nan, np.inf]), "n": f([2], np.int8), "e": np.zeros((0, 2))},
+        {"x": f([1.0, 2.0]), "n": f([2], np.int8), "e": np.zeros((0, 2))},
+    ]
+    texts = observations_json(tricky)
+    assert texts == [_observation_json(o) for o in tricky]
+    assert texts[1].startswith('{"x":[-0.0, 1.5]') and "NaN" in texts[2] and "Infinity" in texts[3]
+    changing = [{"x": f([1, 2])}, {"x": f([1.0, 2.0])}, {"x": f([[1, 2]])}]  # dtype, shape
+    assert observations_json(changing) == ['{"x":[1, 2]}', '{"x":[1.0, 2.0]}', '{"x":[[1, 2]]}']
+
+
+def test_items_present__pickups_until_the_next_recall(episodes):
+    for ep in episodes:
+        present = np.ones(len(ep.item_cells), bool)
+        expected = [present.copy()]
+        for a, p in zip(ep.actions, ep.picked, strict=True):
+            if a == 4:
+                present[:] = True
+            elif p >= 0:
+                present[p] = False
+            expected.append(present.copy())
+        assert np.array_equal(items_present(ep), np.array(expected))
+
+
+@pytest.mark.parametrize("cell", [1, 2, 4, 7, 16])
+def test_board_frames__show_the_items_and_the_agent(episodes, cell):
+    ep = episodes[5]
+    frames = board_frames(LAYOUT, ep, cell)
+    cols = LAYOUT.board.cols
+    present = items_present(ep)
+    for t, frame in enumerate(frames):
+        r, c = divmod(int(agent_cells(ep)[t]), cols)
+        square = frame[r * cell : (r + 1) * cell, c * cell : (c + 1) * cell]
+        assert (square == AGENT_RGB).all(axis=-1).any()  # the agent shows, however small
+        assert (frame == AGENT_RGB).all(axis=-1).sum() == (square == AGENT_RGB).all(axis=-1).sum()
+        if cell >= 4:
+            for i in np.flatnonzero(present[t]):
+                r, c = divmod(int(ep.item_cells[i]), cols)
+                square = frame[r * cell : (r + 1) * cell, c * cell : (c + 1) * cell]
+                assert (square == TYPE_COLORS[ep.item_types[i]]).all(axis=-1).any()
+    buffer = np.zeros((len(frames) + 3, *frames.shape[1:]), np.uint8)
+    assert np.array_equal(board_frames(LAYOUT, ep, cell, buffer), frames)
+
+
+def test_recorder__abort_and_errors_keep_the_part_names(tmp_path, episodes):
+    with (
+        pytest.raises(RuntimeError, match="stop"),
+        RunRecorder(tmp_path, "x", RUN_META, layout=LAYOUT) as rec,
+    ):
+        rec.add_episode(episodes[0])
+        raise RuntimeError("stop")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mcap.part", "x.rrd.part"]
+    meta, back, truncated = read_mcap(tmp_path / "x.mcap.part")
+    assert meta == RUN_META and not truncated and len(back) == 1  # finished, under .part
+    assert_same(episodes[0], back[0])
+    v = subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "x.rrd.part")], capture_output=True)
+    assert v.returncode == 0, v.stderr
