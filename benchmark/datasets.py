@@ -11,9 +11,14 @@ A dataset is two Parquet files and a ``metadata.json`` in the cache
 
 - ``steps.parquet``: one row per step, ordered by (episode_id, step). Row ``k`` of an episode is:
   saw ``observation``, did ``action``, got ``reward``; ``inventory`` is after the step.
-  The observation is a struct column with one field per :func:`observation_space` key, each a
-  (nested) fixed-size list with the space's dtype.
-- ``episodes.parquet``: one row per episode, with its ``final_observation`` (after the last step).
+  The observation is a struct column with one field per :func:`observation_space` key that a
+  step can change (:data:`STEP_KEYS`), each a (nested) fixed-size list with the space's dtype.
+- ``episodes.parquet``: one row per episode, with its ``constant_observation`` (the keys fixed by
+  the map, :data:`EPISODE_KEYS`: walls, item positions and types, histories, start, goal; stored
+  once instead of at every step) and its ``final_observation`` (after the last step).
+
+:meth:`Dataset.step_arrays`, :meth:`Dataset.iter_episodes` and the exports put the two parts
+together: every key of the observation at every step.
 
 ``metadata.json`` (the committed copy lives in ``datasets/<layout>/<expert>-v0/``, next to its
 generated ``README.md`` card) holds the spaces, the env spec, the seeds, the expert's scores,
@@ -35,25 +40,28 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from gymnasium import spaces
 
-from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
+from benchmark.constants import MAX_ITEMS, NUM_ACTIONS, NUM_TYPES, SUBGOAL_NONE, VALUE_LIMIT
 from benchmark.executor import get_executor
 from benchmark.experts import greedy_choice, optimal_plan
-from benchmark.generator import Map, generate_map
+from benchmark.generator import MAX_ATTEMPTS, Map, generate_map
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
 from benchmark.observation import OBS_KEYS, observation_space, observe
 from benchmark.registration import env_id
-from benchmark.rollout import Rollout, run_batch
-from benchmark.rules import State
+from benchmark.rollout import BatchPolicy, Rollout, run_batch
+from benchmark.rules import State, init_state, step
+from benchmark.values import PROCESSES, quantise
 
 NAMESPACE = "recallgrid"
 VERSION = 0
@@ -63,7 +71,7 @@ TRAIN_SEEDS = range(0, 1_000_000)  # map seeds of every dataset; evaluation sets
 EVAL_SEED_START = 1_000_000_000  # first map seed of the evaluation sets
 REFERENCE_EPISODES = 100  # episodes behind the random policy's reference score
 RANDOM_POLICY_SEED = 0
-CHUNK_EPISODES = 250  # episodes per unit of parallel work
+CHUNK_EPISODES = 1_000  # most episodes per unit of work (batched together)
 FILES = ("steps.parquet", "episodes.parquet")
 CACHE_ENV = "RECALLGRID_CACHE"
 URL_ENV = "RECALLGRID_DATASETS_URL"
@@ -167,6 +175,24 @@ class PlanPolicy:
         self._rows = np.arange(len(actions))
         self._width = width
 
+    @classmethod
+    def from_padded(
+        cls, actions: np.ndarray, lengths: np.ndarray, subgoals: np.ndarray | None = None
+    ) -> PlanPolicy:
+        """The same policy from (B, W) arrays holding list ``b`` in ``[b, :lengths[b]]``."""
+        width = int(np.max(lengths, initial=0)) + 1
+        w = min(width, actions.shape[1])
+        live = np.arange(w) < np.asarray(lengths)[:, None]
+        self = cls.__new__(cls)
+        self.actions = np.zeros((len(lengths), width), np.int64)
+        self.actions[:, :w] = np.where(live, actions[:, :w], 0)
+        self.subgoals = np.full((len(lengths), width), SUBGOAL_NONE, np.int64)
+        if subgoals is not None:
+            self.subgoals[:, :w] = np.where(live, subgoals[:, :w], SUBGOAL_NONE)
+        self._rows = np.arange(len(lengths))
+        self._width = width
+        return self
+
     def __call__(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         k = np.minimum(state.steps, self._width - 1)
         return self.actions[self._rows, k], self.subgoals[self._rows, k]
@@ -184,7 +210,9 @@ def plan_subgoals(picks: np.ndarray) -> np.ndarray:
     return out
 
 
-def random_policy(seed: int = RANDOM_POLICY_SEED) -> Callable[[State], tuple[np.ndarray, ...]]:
+def random_policy(
+    seed: int = RANDOM_POLICY_SEED,
+) -> Callable[[State], tuple[np.ndarray, np.ndarray]]:
     """Uniform random actions (recall included), the reference for the minimum score."""
     rng = np.random.Generator(np.random.PCG64(seed))
 
@@ -201,28 +229,32 @@ def random_policy(seed: int = RANDOM_POLICY_SEED) -> Callable[[State], tuple[np.
 
 def _arrow_type(space: spaces.Space) -> pa.DataType:
     t = pa.from_numpy_dtype(space.dtype)
-    for n in reversed(space.shape):
+    for n in reversed(space.shape or ()):
         t = pa.list_(t, n)
     return t
 
 
-def observation_type(obs_space: spaces.Dict) -> pa.StructType:
-    """The Arrow type of one observation: a struct of nested fixed-size lists."""
-    return pa.struct([(k, _arrow_type(s)) for k, s in obs_space.spaces.items()])
+def observation_type(obs_space: spaces.Dict, keys: Sequence[str] | None = None) -> pa.StructType:
+    """The Arrow type of one observation (or of its ``keys``): a struct of nested fixed-size
+    lists."""
+    keys = list(obs_space.spaces) if keys is None else keys
+    return pa.struct([(k, _arrow_type(obs_space[k])) for k in keys])
 
 
 def _to_arrow(values: np.ndarray, space: spaces.Space) -> pa.Array:
     arr: pa.Array = pa.array(np.ascontiguousarray(values, space.dtype).reshape(-1))
-    for n in reversed(space.shape):
+    for n in reversed(space.shape or ()):
         arr = pa.FixedSizeListArray.from_arrays(arr, n)
     return arr
 
 
-def observations_to_arrow(obs: dict[str, np.ndarray], obs_space: spaces.Dict) -> pa.StructArray:
-    """(S, ...) observation arrays as one struct array of S rows."""
-    return pa.StructArray.from_arrays(
-        [_to_arrow(obs[k], s) for k, s in obs_space.spaces.items()], names=list(obs_space.spaces)
-    )
+def observations_to_arrow(
+    obs: dict[str, np.ndarray], obs_space: spaces.Dict, keys: Sequence[str] | None = None
+) -> pa.StructArray:
+    """(S, ...) observation arrays (all keys of the space, or ``keys``) as one struct array of
+    S rows."""
+    keys = list(obs_space.spaces) if keys is None else list(keys)
+    return pa.StructArray.from_arrays([_to_arrow(obs[k], obs_space[k]) for k in keys], names=keys)
 
 
 def _leaf_values(arr: pa.Array | pa.ChunkedArray) -> pa.Array:
@@ -236,15 +268,19 @@ def _leaf_values(arr: pa.Array | pa.ChunkedArray) -> pa.Array:
 def observations_from_arrow(
     column: pa.Array | pa.ChunkedArray, obs_space: spaces.Dict
 ) -> dict[str, np.ndarray]:
-    """A struct column back as (S, ...) arrays with the space's dtypes."""
+    """A struct column back as (S, ...) arrays with the space's dtypes, one per field of the
+    struct (all keys of the space, or some of them)."""
     if isinstance(column, pa.ChunkedArray):
         column = column.combine_chunks()
     n = len(column)
     out = {}
-    for k, s in obs_space.spaces.items():
-        leaf = _leaf_values(column.field(k))
-        out[k] = (
-            leaf.to_numpy(zero_copy_only=False).astype(s.dtype, copy=False).reshape(n, *s.shape)
+    for f in column.type:
+        s = obs_space[f.name]
+        leaf = _leaf_values(column.field(f.name))
+        out[f.name] = (
+            leaf.to_numpy(zero_copy_only=False)
+            .astype(s.dtype, copy=False)
+            .reshape(n, *(s.shape or ()))
         )
     return out
 
@@ -270,11 +306,10 @@ def _hash_column(h: Any, name: str, arr: pa.Array) -> None:
         for i, f in enumerate(arr.type):
             _hash_column(h, f"{name}.{f.name}", arr.field(i))
         return
-    leaf = _leaf_values(arr)
-    values = leaf.to_numpy(zero_copy_only=False)
+    values = _leaf_values(arr).to_numpy(zero_copy_only=False)
     if values.dtype == np.bool_:
-        values = values.astype(np.uint8)
-    h.update(np.ascontiguousarray(values.astype(values.dtype.newbyteorder("<"))).tobytes())
+        values = values.view(np.uint8)  # the same bytes as astype(uint8), without a copy
+    h.update(np.ascontiguousarray(values.astype(values.dtype.newbyteorder("<"), copy=False)).data)
 
 
 def content_checksum(table: pa.Table) -> str:
@@ -313,7 +348,10 @@ def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
 
 def _dictionary_columns(schema: pa.Schema) -> list[str]:
     """Parquet leaf paths worth a dictionary: the integer ones (values repeat a lot; floats
-    rarely do and their dictionaries cost more time than they save space)."""
+    rarely do and their dictionaries cost more time than they save space), but for the bytes
+    of a table of steps (the 0/1 MultiBinary fields, which zstd squeezes nearly as well without,
+    at less cost)."""
+    per_step = "step" in schema.names
     out = []
 
     def walk(path: str, t: pa.DataType) -> None:
@@ -322,7 +360,7 @@ def _dictionary_columns(schema: pa.Schema) -> list[str]:
                 walk(f"{path}.{f.name}", f.type)
         elif pa.types.is_fixed_size_list(t):
             walk(f"{path}.list.element", t.value_type)
-        elif pa.types.is_integer(t):
+        elif pa.types.is_integer(t) and not (per_step and t.bit_width == 8):
             out.append(path)
 
     for f in schema:
@@ -349,7 +387,10 @@ def _write_parquet(table: pa.Table, path: Path) -> None:
 
 
 def _write_text(text: str, path: Path) -> None:
-    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+    def write(tmp: Path) -> None:
+        tmp.write_text(text, encoding="utf-8")
+
+    _atomic_write(path, write)
 
 
 def read_parquet(path: Path) -> pa.Table:
@@ -369,61 +410,517 @@ def read_parquet(path: Path) -> pa.Table:
 # Building
 
 
-def _episode_tables(
-    layout: Layout, expert: str, seeds: np.ndarray
-) -> tuple[pa.Table, pa.Table, np.ndarray]:
-    """(steps, episodes, optimal returns) of the expert on ``seeds`` (one chunk of work)."""
-    obs_space = observation_space(layout)
-    maps = [generate_map(layout, int(s)) for s in seeds]
-    plans = [optimal_plan(layout, m) for m in maps]
-    optimal_policy = PlanPolicy([p.actions for p in plans], [plan_subgoals(p.picks) for p in plans])
-    if expert == "optimal":
-        roll = run_batch(layout, maps, optimal_policy, with_observations=True)
-        optimal_returns = roll.returns
+# The observation keys a step row holds (the ones a step can change) and the ones the episode
+# row holds (fixed by the map, stored once per episode and repeated over its steps on loading),
+# each in the observation space's order (gymnasium sorts the keys of a Dict space).
+STEP_KEYS = ("inventory", "items_present", "known_types", "known_values", "position", "steps")
+EPISODE_KEYS = ("goal", "history", "item_positions", "item_types", "start", "walls")
+if sorted(STEP_KEYS + EPISODE_KEYS) != sorted(OBS_KEYS):
+    raise ImportError("STEP_KEYS and EPISODE_KEYS must split benchmark.observation.OBS_KEYS")
+
+
+def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map]:
+    """``[generate_map(layout, s) for s in seeds]``, the same maps to the bit, batched.
+
+    Each seed still draws from its own PCG64 stream in :func:`benchmark.generator.generate_map`'s
+    order (consecutive normal draws merged into one call, which numpy fills alike); the value
+    processes, clipping, quantisation and feasibility tests then run on all maps at once, one
+    round of resampling at a time. Layouts with random item positions or fixed item values take
+    the reference path.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    if layout.random_item_positions or not layout.random_item_values or min(seeds, default=0) < 0:
+        return [generate_map(layout, s) for s in seeds]
+    board, names = layout.board, layout.processes
+    n_maps, n_types, h = len(seeds), NUM_TYPES, layout.history_length
+    length = h + 1
+    merton = names.index("merton") if "merton" in names else -1
+    lam = layout.process_params("merton")["lambda"] if merton >= 0 else 0.0
+    rngs = [np.random.Generator(np.random.PCG64(s)) for s in seeds]
+    if layout.random_start:
+        free = board.free_cells  # rng.choice(free) draws integers(0, len(free)), as here
+        starts = [int(free[r.integers(0, len(free))]) for r in rngs]
     else:
-        roll = run_batch(layout, maps, greedy_policy, with_observations=True)
-        optimal_returns = run_batch(layout, maps, PlanPolicy([p.actions for p in plans])).returns
-    steps, episodes = _tables(layout, obs_space, roll, seeds, [len(p) for p in plans])
-    return steps, episodes, optimal_returns
+        starts = [board.start_cell] * n_maps
+    unbalanced = layout.value_scheme == "unbalanced"
+    types, goal = board.item_types, layout.goal_score
+    present = np.unique(types)
+    level_lo, level_hi = layout.level
+    procs_out = np.empty((n_maps, n_types), np.int64)
+    levels_out = np.empty((n_maps, n_types))
+    seqs_out = np.empty((n_maps, n_types, length))
+    attempts = np.zeros(n_maps, np.int64)
+    pending = np.arange(n_maps)
+    for attempt in range(1, MAX_ATTEMPTS + 1):
+        k = len(pending)
+        procs = np.empty((k, n_types), np.int64)
+        uniforms = np.empty((k, n_types))
+        normals = np.zeros((k, 2 * n_types * length))  # eps_t, then z_t for a merton type t
+        n_jumps = np.zeros((k, n_types, length), np.int64)
+        jackpot = np.zeros(k, np.int64)
+        jackpot_u = np.zeros(k)
+        for r, b in enumerate(pending.tolist()):
+            rng = rngs[b]
+            p = rng.integers(len(names), size=n_types)
+            procs[r] = p
+            uniforms[r] = rng.uniform(level_lo, level_hi, size=n_types)
+            row = normals[r]
+            p_list = p.tolist()
+            if merton not in p_list:
+                rng.standard_normal(out=row[: n_types * length])
+            else:
+                at = due = 0  # normals drawn so far, normals due before the next Poisson draw
+                for t, pt in enumerate(p_list):
+                    due += length
+                    if pt == merton:
+                        rng.standard_normal(out=row[at : at + due])
+                        at, due = at + due, length
+                        n_jumps[r, t] = rng.poisson(lam, length)
+                rng.standard_normal(out=row[at : at + due])
+            if unbalanced:
+                jackpot[r] = present[rng.integers(0, len(present))]  # rng.choice(present)
+                jackpot_u[r] = rng.uniform(*layout.jackpot)
+        sizes = length * (1 + (procs == merton))
+        first = (np.cumsum(sizes, axis=1) - sizes)[:, :, None] + np.arange(length)
+        eps = np.take_along_axis(normals, first.reshape(k, -1), axis=1).reshape(first.shape)
+        z = np.take_along_axis(
+            normals, np.minimum(first + length, normals.shape[1] - 1).reshape(k, -1), axis=1
+        ).reshape(first.shape)
+        levels = quantise(uniforms)
+        x = np.empty((k, n_types, length))
+        for j, name in enumerate(names):
+            sel = procs == j
+            if not sel.any():
+                continue
+            # The very expressions of benchmark.values.sample_sequence, a row per (map, type).
+            params = layout.process_params(name)
+            sigma = params["sigma"]
+            level, e = levels[sel][:, None], eps[sel]
+            if name == "pure_normal":
+                x[sel] = level + sigma * e
+            elif name == "progressive_normal":
+                x[sel] = level + np.cumsum(sigma * e, axis=1)
+            elif name == "gbm":
+                x[sel] = level * np.exp(
+                    np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * e, axis=1)
+                )
+            elif name == "merton":
+                nj = n_jumps[sel]
+                jumps = nj * params["jump_mu"] + np.sqrt(nj) * params["jump_sigma"] * z[sel]
+                x[sel] = level * np.exp(
+                    np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * e + jumps, axis=1)
+                )
+            else:
+                raise ValueError(f"unknown value process {name!r} (expected one of {PROCESSES})")
+        seqs = quantise(np.clip(x, -VALUE_LIMIT, VALUE_LIMIT))
+        values = seqs[:, :, h]
+        # Values are multiples of 1/VALUE_QUANTUM, so these sums are exact in any order.
+        if unbalanced:
+            rows = np.arange(k)
+            values[rows, jackpot] = quantise(jackpot_u)
+            others = np.where(types != jackpot[:, None], values[:, types], 0.0).sum(axis=1)
+            feasible = (values[rows, jackpot] >= goal) & (goal > others)
+        else:
+            feasible = np.ones(k, bool)
+        feasible &= values[:, types].sum(axis=1) >= goal
+        done = pending[feasible]
+        procs_out[done], levels_out[done], seqs_out[done] = (
+            procs[feasible],
+            levels[feasible],
+            seqs[feasible],
+        )
+        attempts[done] = attempt
+        pending = pending[~feasible]
+        if not len(pending):
+            break
+    else:
+        raise RuntimeError(
+            f"{layout.source}: no feasible values in {MAX_ATTEMPTS} draws for seed "
+            f"{seeds[int(pending[0])]}; raise 'level' or lower 'goal_score'"
+        )
+    global_procs = np.array([PROCESSES.index(p) for p in names], np.int64)[procs_out]
+    values_out = seqs_out[:, :, h].copy()
+    for arr in (seqs_out, values_out, levels_out):
+        arr.setflags(write=False)  # and so every map's views of them, as generate_map's arrays
+    name, version = layout.name, layout.version
+    maps = [
+        Map(
+            layout=name,
+            layout_version=version,
+            seed=seed,
+            start_cell=start,
+            item_cells=board.item_cells,
+            item_types=types,
+            processes=procs,
+            levels=levels,
+            history=seqs[:, :h],
+            values=values,
+            attempts=tries,
+        )
+        for seed, start, procs, levels, seqs, values, tries in zip(
+            seeds,
+            starts,
+            global_procs,
+            levels_out,
+            seqs_out,
+            values_out,
+            attempts.tolist(),
+            strict=True,
+        )
+    ]
+    return maps
+
+
+@dataclass
+class Plans:
+    """The optimal plans of a batch of maps, padded: plan ``b`` is ``actions[b, :lengths[b]]``."""
+
+    actions: np.ndarray  # (B, W) int64, 0 past the plan
+    picks: np.ndarray  # (B, W) int64: item picked up by each step, -1 for none
+    subgoals: np.ndarray  # (B, W) int64: as plan_subgoals(picks), SUBGOAL_NONE past the plan
+    lengths: np.ndarray  # (B,) int64
+
+    def policy(self, with_subgoals: bool = True) -> PlanPolicy:
+        return PlanPolicy.from_padded(
+            self.actions, self.lengths, self.subgoals if with_subgoals else None
+        )
+
+
+def optimal_plans(layout: Layout, maps: Sequence[Map], threads: int = 1) -> Plans:
+    """``[optimal_plan(layout, m) for m in maps]``, the same plans to the action, batched.
+
+    The solver's breadth-first search visits (cell, items collected) states in an order that
+    depends only on the start cell and the item cells, never on the values: these decide only
+    which state found first ends the search. So maps are grouped by (start, item cells) and each
+    group is searched once, as deep as its last map needs, every map taking the first state found
+    that reaches its goal, which is the state where :func:`benchmark.solver.solve` would stop.
+    With ``threads`` > 1 the groups are shared out between threads (the search runs without
+    the GIL).
+    """
+    board = layout.board
+    n = board.num_items
+    if n > MAX_ITEMS:
+        raise ValueError(f"the solver handles at most {MAX_ITEMS} items, got {n}")
+    if not maps:
+        empty = np.zeros((0, layout.horizon + 1), np.int64)
+        return Plans(empty, empty.copy(), empty.copy(), np.zeros(0, np.int64))
+    starts = np.array([m.start_cell for m in maps], np.int64)
+    cells = np.array([m.item_cells for m in maps], np.int64).reshape(len(maps), n)
+    keys, group = np.unique(np.column_stack([starts, cells]), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable")
+    bounds = np.searchsorted(group[order], np.arange(len(keys) + 1))
+    cell_item = np.full((len(keys), board.num_cells), -1, np.int64)
+    for g, key in enumerate(keys):
+        cell_item[g, key[1:]] = np.arange(n)
+    values = np.array([m.item_values() for m in maps], np.float64).reshape(len(maps), n)
+    width = layout.horizon + 1
+    out = Plans(
+        actions=np.zeros((len(maps), width), np.int64),
+        picks=np.full((len(maps), width), -1, np.int64),
+        subgoals=np.full((len(maps), width), SUBGOAL_NONE, np.int64),
+        lengths=np.full(len(maps), -1, np.int64),
+    )
+    group_start = keys[:, 0].copy()
+
+    def search(groups: np.ndarray) -> None:
+        # Each call has its own search buffers and writes only the rows of its own maps.
+        sub_bounds = np.concatenate([[0], np.cumsum(bounds[groups + 1] - bounds[groups])])
+        members = np.concatenate([order[bounds[g] : bounds[g + 1]] for g in groups])
+        _plans_kernel(
+            board.move,
+            cell_item[groups],
+            group_start[groups],
+            values,
+            float(layout.goal_score),
+            members,
+            sub_bounds,
+            int(layout.horizon),
+            out.actions,
+            out.picks,
+            out.subgoals,
+            out.lengths,
+        )
+
+    shares = [np.arange(i, len(keys), threads) for i in range(min(threads, len(keys)))]
+    if len(shares) == 1:
+        search(shares[0])
+    else:
+        with ThreadPoolExecutor(len(shares)) as pool:
+            list(pool.map(search, shares))
+    if (out.lengths < 0).any():
+        seed = maps[int(np.argmax(out.lengths < 0))].seed
+        raise ValueError(f"map seed {seed} of {layout.name!r}: the goal is unreachable")
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _plans_kernel(
+    move, cell_item, group_start, values, goal, order, bounds, max_steps, actions, picks, subg, lens
+):
+    shift = 0  # state s = mask << shift | cell: no division to take it apart
+    while (1 << shift) < move.shape[0]:
+        shift += 1
+    cell_mask = (1 << shift) - 1
+    n_masks = 1 << values.shape[1]
+    # parent[s] = previous state << 3 | action; -1: not reached yet, -2: the source.
+    parent = np.full(n_masks << shift, -1, np.int32)
+    queue = np.empty(n_masks << shift, np.int32)
+    picked_mask = np.zeros(n_masks, np.bool_)  # a pickup already reached this item set
+    for g in range(len(bounds) - 1):
+        members = order[bounds[g] : bounds[g + 1]]
+        k = len(members)
+        ci = cell_item[g]
+        cell_bit = np.zeros(len(ci), np.int64)  # 1 << item index at each item's cell
+        for c in range(len(ci)):
+            if ci[c] >= 0:
+                cell_bit[c] = 1 << ci[c]
+        start = group_start[g]
+        mask_sum = np.zeros((k, n_masks))
+        for j in range(k):
+            v = values[members[j]]
+            for m in range(1, n_masks):
+                low = m & -m
+                i = 0
+                while (1 << i) != low:
+                    i += 1
+                mask_sum[j, m] = mask_sum[j, m ^ low] + v[i]
+        found = np.full(k, -1, np.int64)
+        pending = 0
+        for j in range(k):
+            if mask_sum[j, 0] >= goal:
+                lens[members[j]] = 0
+            else:
+                pending += 1
+        src = start  # mask 0
+        parent[src] = -2
+        queue[0] = src
+        head, tail, level_end, depth = 0, 1, 1, 0
+        while head < tail and pending > 0:
+            if head == level_end:
+                depth += 1
+                level_end = tail
+            if depth >= max_steps:
+                break
+            s = queue[head]
+            head += 1
+            mask = s >> shift
+            cell = s & cell_mask
+            # Moves only: a recall leads to (start, nothing collected), the source itself.
+            for a in range(4):
+                c2 = move[cell, a]
+                new_bit = cell_bit[c2] & ~mask  # the item picked up there, if any
+                m2 = mask | new_bit
+                s2 = (m2 << shift) | c2
+                if parent[s2] != -1:
+                    continue
+                parent[s2] = (s << 3) | a
+                queue[tail] = s2
+                tail += 1
+                if new_bit != 0 and not picked_mask[m2]:
+                    # The first pickup of this item set: later ones cannot end any search first.
+                    picked_mask[m2] = True
+                    for j in range(k):
+                        if found[j] < 0 and lens[members[j]] < 0 and mask_sum[j, m2] >= goal:
+                            found[j] = s2
+                            pending -= 1
+        for j in range(k):
+            if found[j] < 0:
+                continue
+            b = members[j]
+            length = 0
+            s = found[j]
+            while parent[s] != -2:
+                length += 1
+                s = parent[s] >> 3
+            s = found[j]
+            for q in range(length - 1, -1, -1):
+                actions[b, q] = parent[s] & 7
+                s = parent[s] >> 3
+            lens[b] = length
+            pos, mask = start, 0  # replay for the pickups, as benchmark.solver._replay_picks
+            for q in range(length):
+                a = actions[b, q]
+                if a == 4:
+                    pos, mask = start, 0
+                    continue
+                pos = move[pos, a]
+                i = ci[pos]
+                if i >= 0 and ((mask >> i) & 1) == 0:
+                    mask |= 1 << i
+                    picks[b, q] = i
+            nxt = -2  # SUBGOAL_NONE
+            for q in range(length - 1, -1, -1):
+                if picks[b, q] >= 0:
+                    nxt = picks[b, q]
+                subg[b, q] = nxt
+        for q in range(tail):
+            parent[queue[q]] = -1
+        picked_mask[:] = False
+
+
+@dataclass
+class _Play:
+    """Every step of a batch of episodes, flat in (episode, step) order, as ``Rollout`` has it,
+    with the observation split into ``STEP_KEYS`` per step and ``EPISODE_KEYS`` per episode."""
+
+    columns: dict[str, np.ndarray]  # step, action, subgoal, reward, terminated, ... (S,)
+    observations: dict[str, np.ndarray]  # STEP_KEYS -> (S, ...): seen before acting
+    constant: dict[str, np.ndarray]  # EPISODE_KEYS -> (B, ...)
+    final_observation: dict[str, np.ndarray]  # STEP_KEYS -> (B, ...): after the last step
+    final: State
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return self.final.steps.copy()
+
+    @property
+    def returns(self) -> np.ndarray:
+        """Summed rewards per episode, added in step order (as ``Rollout.returns``)."""
+        episode = np.repeat(np.arange(self.final.batch_size), self.final.steps)
+        return np.bincount(episode, weights=self.columns["reward"], minlength=self.final.batch_size)
+
+
+def _play(state: State, policy: BatchPolicy) -> _Play:
+    """``run_batch(..., with_observations=True)`` from ``state``, keeping per step only the
+    observation keys that a step can change (checked: the others end as they began).
+
+    The greedy expert is asked about the live slots only (its choice is slot by slot).
+    """
+    layout = state.layout
+    first = observe(state)
+    parts: list[tuple[np.ndarray, ...]] = []
+    obs_parts: list[list[np.ndarray]] = []
+    actions = np.zeros(state.batch_size, np.int64)  # a finished slot's action is not read
+    while True:
+        live = np.flatnonzero(~state.done)
+        if not len(live):
+            break
+        obs = observe(state, live)
+        obs_parts.append([obs[k] for k in STEP_KEYS])
+        steps_before = state.steps[live]
+        if policy is greedy_policy:
+            acts, subgoals = greedy_choice(
+                layout, state.pos[live], state.item_cells[live], state.present[live]
+            )
+            actions[live] = acts
+        else:
+            chosen, every_subgoal = policy(state)
+            actions = np.asarray(chosen, np.int64)
+            acts, subgoals = actions[live], np.asarray(every_subgoal, np.int64)[live]
+        t = step(state, actions)[live]
+        parts.append((live, steps_before, acts, subgoals, t, state.inventory[live]))
+    lengths = state.steps
+    offsets = np.cumsum(lengths) - lengths
+    dest = np.concatenate([offsets[p[0]] + p[1] for p in parts])  # row of each step recorded
+    source = np.empty_like(dest)
+    source[dest] = np.arange(len(dest))  # step recorded at each row
+
+    def gather(i: int, chunks: Sequence[Sequence[np.ndarray]]) -> np.ndarray:
+        return np.take(np.concatenate([c[i] for c in chunks]), source, axis=0)
+
+    trans = gather(4, parts)
+    columns = {
+        "step": gather(1, parts),
+        "action": gather(2, parts),
+        "subgoal": gather(3, parts),
+        **{f: np.ascontiguousarray(trans[f]) for f in ("reward", "terminated", "truncated")},
+        "picked": np.ascontiguousarray(trans["picked"]),
+        "inventory": gather(5, parts),
+    }
+    observations = {k: gather(i, obs_parts) for i, k in enumerate(STEP_KEYS)}
+    final = observe(state)
+    for k in EPISODE_KEYS:
+        if not np.array_equal(first[k], final[k]):
+            raise DatasetError(f"observation key {k!r} changed during an episode")
+    return _Play(
+        columns,
+        observations,
+        {k: first[k] for k in EPISODE_KEYS},
+        {k: final[k] for k in STEP_KEYS},
+        state,
+    )
+
+
+def _returns(state: State, policy: BatchPolicy) -> np.ndarray:
+    """Each episode's summed rewards from ``state`` under ``policy``: ``run_batch(...).returns``
+    (the rewards added in step order) without keeping the steps."""
+    returns = np.zeros(state.batch_size)
+    while not state.done.all():
+        actions, _ = policy(state)
+        returns += step(state, np.asarray(actions, np.int64))["reward"]  # + 0.0 once done
+    return returns
 
 
 def _tables(
-    layout: Layout,
-    obs_space: spaces.Dict,
-    roll: Rollout,
-    seeds: np.ndarray,
-    optimal_lengths: Sequence[int],
+    obs_space: spaces.Dict, play: _Play, seeds: np.ndarray, optimal_lengths: np.ndarray
 ) -> tuple[pa.Table, pa.Table]:
-    assert roll.observations is not None
     seeds = np.asarray(seeds, np.int64)
+    lengths = play.lengths
+    episode = np.repeat(np.arange(len(seeds), dtype=np.int64), lengths)
+    c = play.columns
     steps = pa.table(
         {
-            "episode_id": roll.episode,  # rebased by the caller
-            "map_seed": seeds[roll.episode],
-            "step": roll.step,
-            "observation": observations_to_arrow(roll.observations, obs_space),
-            "action": roll.action,
-            "reward": roll.reward,
-            "terminated": roll.terminated,
-            "truncated": roll.truncated,
-            "subgoal": roll.subgoal,
-            "picked": roll.picked,
-            "inventory": roll.inventory,
+            "episode_id": episode,  # rebased by the caller
+            "map_seed": seeds[episode],
+            "step": c["step"],
+            "observation": observations_to_arrow(play.observations, obs_space, STEP_KEYS),
+            "action": c["action"],
+            "reward": c["reward"],
+            "terminated": c["terminated"],
+            "truncated": c["truncated"],
+            "subgoal": c["subgoal"],
+            "picked": c["picked"],
+            "inventory": c["inventory"],
         }
     )
+    final = play.final
     episodes = pa.table(
         {
             "episode_id": np.arange(len(seeds), dtype=np.int64),
             "seed": seeds,
-            "length": roll.lengths,
-            "return": roll.returns,
-            "success": roll.success,
-            "recalls": roll.final.recalls.copy(),
+            "length": lengths,
+            "return": play.returns,
+            "success": final.inventory >= final.layout.goal_score,
+            "recalls": final.recalls.copy(),
             "optimal_length": np.asarray(optimal_lengths, np.int64),
-            "final_observation": observations_to_arrow(observe(roll.final), obs_space),
+            "constant_observation": observations_to_arrow(play.constant, obs_space, EPISODE_KEYS),
+            "final_observation": observations_to_arrow(
+                play.final_observation, obs_space, STEP_KEYS
+            ),
         }
     )
     return steps, episodes
+
+
+def _episode_tables(
+    layout: Layout, expert: str, seeds: np.ndarray, reference: int = 0
+) -> tuple[pa.Table, pa.Table, np.ndarray, float | None]:
+    """(steps, episodes, optimal returns, reference min score) of the expert on ``seeds``, one
+    chunk of work; the reference score is played on the first ``reference`` maps (0: not)."""
+    maps = generate_maps(layout, seeds)
+    ref_min = None
+    if expert == "optimal":
+        plans = optimal_plans(layout, maps, 2)
+        play = _play(init_state(layout, maps), plans.policy())
+        optimal_returns = play.returns
+        if reference:
+            ref_min = reference_min_score(layout, reference, maps[:reference])
+    else:
+        # The optimal plans (compiled, without the GIL) are searched on threads meanwhile.
+        with ThreadPoolExecutor(1) as pool:
+            planned = pool.submit(optimal_plans, layout, maps, 2)
+            state = init_state(layout, maps)
+            fresh = state.copy()
+            play = _play(state, greedy_policy)
+            if reference:
+                ref_min = reference_min_score(layout, reference, maps[:reference])
+            plans = planned.result()
+        optimal_returns = _returns(fresh, plans.policy(with_subgoals=False))
+    steps, episodes = _tables(observation_space(layout), play, seeds, plans.lengths)
+    return steps, episodes, optimal_returns, ref_min
 
 
 @functools.cache
@@ -431,12 +928,17 @@ def _layout(name: str) -> Layout:
     return load_layout(name)
 
 
-def _build_chunk(job: tuple[str, str, int, int]) -> tuple[pa.Table, pa.Table, np.ndarray]:
-    layout_name, expert, first, count = job
-    return _episode_tables(_layout(layout_name), expert, np.arange(first, first + count))
+def _build_chunk(
+    job: tuple[str, str, int, int, int],
+) -> tuple[pa.Table, pa.Table, np.ndarray, float | None]:
+    layout_name, expert, first, count, reference = job
+    seeds = np.arange(first, first + count)
+    return _episode_tables(_layout(layout_name), expert, seeds, reference)
 
 
 def _rebase(table: pa.Table, offset: int) -> pa.Table:
+    if offset == 0:
+        return table
     i = table.column_names.index("episode_id")
     ids = pa.array(table.column(i).to_numpy() + offset)
     return table.set_column(i, "episode_id", ids)
@@ -481,11 +983,21 @@ def _scores(episodes: pa.Table) -> dict[str, float]:
     }
 
 
-def reference_min_score(layout: Layout, episodes: int) -> float:
-    """Mean return of the uniform random policy on the first ``min(episodes, 100)`` seeds."""
+def reference_min_score(layout: Layout, episodes: int, maps: Sequence[Map] | None = None) -> float:
+    """Mean return of the uniform random policy on the first ``min(episodes, 100)`` seeds (whose
+    maps may be given)."""
     n = max(1, min(episodes, REFERENCE_EPISODES))
-    maps = [generate_map(layout, s) for s in range(n)]
-    return float(run_batch(layout, maps, random_policy()).returns.mean())
+    if maps is None or [m.seed for m in maps] != list(range(n)):
+        maps = generate_maps(layout, range(n))
+    return float(_returns(init_state(layout, maps), random_policy()).mean())
+
+
+def _chunks(episodes: int, workers: int | None) -> list[tuple[int, int]]:
+    """(first episode, count) of each unit of work: one batch up to CHUNK_EPISODES, split
+    evenly over several workers."""
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    size = CHUNK_EPISODES if n <= 1 else max(1, min(CHUNK_EPISODES, -(-episodes // n)))
+    return [(first, min(size, episodes - first)) for first in range(0, episodes, size)]
 
 
 def build(
@@ -495,62 +1007,82 @@ def build(
     workers: int | None = 1,
     progress: bool = False,
 ) -> Path:
-    """Build a dataset into the cache (deterministically); returns its folder."""
+    """Build a dataset into the cache (deterministically); returns its folder.
+
+    The files are the same bytes whatever the chunks and workers: the chunks are joined before
+    anything is written.
+    """
     spec = parse_id(dataset_id)
     if not 1 <= episodes <= len(TRAIN_SEEDS):
         raise DatasetError(f"episodes must be in 1..{len(TRAIN_SEEDS)}, got {episodes}")
     layout = _layout(spec.layout)
+    chunks = _chunks(episodes, workers)
+    reference = max(1, min(episodes, REFERENCE_EPISODES))  # maps of the random policy's score
     jobs = [
-        (spec.layout, spec.expert, first, min(CHUNK_EPISODES, episodes - first))
-        for first in range(0, episodes, CHUNK_EPISODES)
+        (
+            spec.layout,
+            spec.expert,
+            first,
+            count,
+            reference if first == 0 and count >= reference else 0,
+        )
+        for first, count in chunks
     ]
     desc = f"building {spec.id}" if progress else None
     out = dataset_dir(spec.id, cache_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metadata.json").unlink(missing_ok=True)  # written last: marks a complete dataset
-    step_parts: list[pa.Table] = []
-    episode_parts: list[pa.Table] = []
-    optimal_returns: list[np.ndarray] = []
-
-    def write_steps(tmp: Path) -> None:
-        # Each chunk is written as it arrives, while the workers compute the next ones.
-        writer = None
-        try:
-            results = get_executor(workers).map(_build_chunk, jobs, desc=desc)
-            for (first, _), (steps, eps, opt) in zip(
-                ((j[2], j[3]) for j in jobs), results, strict=True
-            ):
-                steps, eps = _rebase(steps, first), _rebase(eps, first)
-                if writer is None:
-                    writer = _parquet_writer(tmp, steps.schema)
-                writer.write_table(steps)
-                step_parts.append(steps)
-                episode_parts.append(eps)
-                optimal_returns.append(opt)
-        finally:
-            if writer is not None:
-                writer.close()
-
-    _atomic_write(out / "steps.parquet", write_steps)
-    steps = pa.concat_tables(step_parts)
-    eps = pa.concat_tables(episode_parts).combine_chunks()
-    _write_parquet(eps, out / "episodes.parquet")
-    meta = _metadata(spec, layout, steps, eps, np.concatenate(optimal_returns), out)
+    step_parts, episode_parts, optimal_returns = [], [], []
+    ref_min = None
+    results = get_executor(workers if len(jobs) > 1 else 1).map(_build_chunk, jobs, desc=desc)
+    for (first, _), (steps, eps, opt, ref) in zip(chunks, results, strict=True):
+        step_parts.append(_rebase(steps, first))
+        episode_parts.append(_rebase(eps, first))
+        optimal_returns.append(opt)
+        ref_min = ref if ref is not None else ref_min
+    tables = {
+        "steps.parquet": pa.concat_tables(step_parts).combine_chunks(),
+        "episodes.parquet": pa.concat_tables(episode_parts).combine_chunks(),
+    }
+    # The files are written (and their bytes hashed) on threads, Parquet and hashlib releasing
+    # the GIL, while this thread hashes the tables' contents.
+    with ThreadPoolExecutor(len(tables)) as pool:
+        written = {name: pool.submit(_write_file, t, out / name) for name, t in tables.items()}
+        contents = {name: content_checksum(t) for name, t in tables.items()}
+        if ref_min is None:
+            ref_min = reference_min_score(layout, episodes)
+        files = {name: f.result() for name, f in written.items()}
+    for name, f in files.items():  # in the order of metadata.json
+        f["content_sha256"] = contents[name]
+        f["columns"] = f.pop("columns")
+    eps = tables["episodes.parquet"]
+    meta = _metadata(spec, layout, eps, np.concatenate(optimal_returns), ref_min, files)
     _write_text(json.dumps(meta, indent=2) + "\n", out / "metadata.json")
     _write_text(render_card(meta), out / "README.md")
     return out
 
 
+def _write_file(table: pa.Table, path: Path) -> dict[str, Any]:
+    """Write one Parquet file atomically; its entry of ``metadata.json``'s ``files``, but for
+    the content checksum."""
+    _write_parquet(table, path)
+    return {
+        "rows": table.num_rows,
+        "bytes": path.stat().st_size,
+        "sha256": file_sha256(path),
+        "columns": {c: _type_name(table.schema.field(c).type) for c in table.column_names},
+    }
+
+
 def _metadata(
     spec: DatasetSpec,
     layout: Layout,
-    steps: pa.Table,
     eps: pa.Table,
     optimal_returns: np.ndarray,
-    folder: Path,
+    ref_min_score: float,
+    files: dict[str, dict[str, Any]],
 ) -> dict[str, Any]:
     n = eps.num_rows
-    tables = {"steps.parquet": steps, "episodes.parquet": eps}
     return {
         "dataset_id": spec.id,
         "dataset_version": spec.version,
@@ -567,9 +1099,9 @@ def _metadata(
             "evaluation_seeds_from": EVAL_SEED_START,
         },
         "total_episodes": n,
-        "total_steps": steps.num_rows,
+        "total_steps": files["steps.parquet"]["rows"],
         "scores": _scores(eps),
-        "ref_min_score": reference_min_score(layout, n),
+        "ref_min_score": ref_min_score,
         "ref_max_score": float(optimal_returns.mean()),
         "reference": {
             "min": f"uniform random policy, seed {RANDOM_POLICY_SEED}, "
@@ -577,17 +1109,13 @@ def _metadata(
             "max": "optimal expert, every dataset seed",
         },
         "observation_space": serialise_space(observation_space(layout)),
-        "action_space": serialise_space(spaces.Discrete(NUM_ACTIONS)),
-        "files": {
-            name: {
-                "rows": t.num_rows,
-                "bytes": (folder / name).stat().st_size,
-                "sha256": file_sha256(folder / name),
-                "content_sha256": content_checksum(t),
-                "columns": {c: _type_name(t.schema.field(c).type) for c in t.column_names},
-            }
-            for name, t in tables.items()
+        "observation_storage": {
+            "steps.parquet:observation": list(STEP_KEYS),
+            "episodes.parquet:constant_observation": list(EPISODE_KEYS),
+            "episodes.parquet:final_observation": list(STEP_KEYS),
         },
+        "action_space": serialise_space(spaces.Discrete(NUM_ACTIONS)),
+        "files": files,
         "versions": _versions(),
     }
 
@@ -600,7 +1128,8 @@ _COLUMN_DOCS = {
     "episode_id": "episode index in the dataset, from 0",
     "map_seed": "map seed of the episode (`generate_map(layout, seed)`)",
     "step": "step index within the episode, from 0",
-    "observation": "what the agent saw before acting: one field per observation-space key",
+    "observation": "what the agent saw before acting: the observation-space keys that a step "
+    "can change (the others are the episode's `constant_observation`)",
     "action": "0-3 up/down/left/right, 4 recall",
     "reward": "reward of the step (paper, section 3.1)",
     "terminated": "the step reached the goal score",
@@ -614,7 +1143,10 @@ _COLUMN_DOCS = {
     "success": "goal score reached",
     "recalls": "recall actions taken",
     "optimal_length": "length of the exact shortest plan of the map",
-    "final_observation": "the observation after the last step",
+    "constant_observation": "the observation-space keys fixed by the map, the same at every "
+    "step of the episode",
+    "final_observation": "the observation after the last step (the keys of `observation`; the "
+    "others are `constant_observation`)",
 }
 
 
@@ -675,16 +1207,26 @@ def render_card(meta: dict[str, Any]) -> str:
         for col, t in f["columns"].items():
             lines.append(f"| `{col}` | `{t}` | {_COLUMN_DOCS.get(col, '')} |")
     obs = meta["observation_space"]["spaces"]
+    stored = {
+        key: f"`{column.split(':')[1]}`"
+        for column, keys in meta["observation_storage"].items()
+        if not column.endswith("final_observation")
+        for key in keys
+    }
     lines += [
         "",
-        "Observation fields (`observation`, `final_observation`), as in "
-        "`benchmark.observation.observation_space`:",
+        "Observation fields, as in `benchmark.observation.observation_space`. Each is stored "
+        "once: per step (`steps.parquet` `observation`) if a step can change it, else per "
+        "episode (`episodes.parquet` `constant_observation`). `Dataset.step_arrays()`, "
+        "`iter_episodes()` and the exports give every field at every step.",
         "",
-        "| key | space | shape | dtype |",
-        "|---|---|---|---|",
+        "| key | space | shape | dtype | stored in |",
+        "|---|---|---|---|---|",
     ]
     for k, sp in obs.items():
-        lines.append(f"| `{k}` | {sp['type']} | {tuple(sp['shape'])} | {sp['dtype']} |")
+        lines.append(
+            f"| `{k}` | {sp['type']} | {tuple(sp['shape'])} | {sp['dtype']} | {stored[k]} |"
+        )
     lines += [
         "",
         "## Use",
@@ -692,13 +1234,17 @@ def render_card(meta: dict[str, Any]) -> str:
         "```python",
         "from benchmark import datasets",
         f'ds = datasets.load("{meta["dataset_id"]}")',
-        "ds.steps, ds.episodes  # pyarrow Tables",
+        "ds.steps, ds.episodes  # pyarrow Tables, as stored",
+        'ds.step_arrays()["observation"]  # every key, (steps, ...) arrays',
         "for episode in ds.iter_episodes(): ...",
         "```",
         "",
         "```sql",
         "-- DuckDB reads the files as they are",
         "SELECT action, count(*) FROM 'steps.parquet' GROUP BY action;",
+        "-- every observation field of every step",
+        "SELECT s.episode_id, s.step, s.observation, e.constant_observation, s.action",
+        "FROM 'steps.parquet' s JOIN 'episodes.parquet' e USING (episode_id);",
         "```",
         "",
         "## Versions",
@@ -802,7 +1348,7 @@ class Dataset:
     metadata: dict[str, Any]
     steps: pa.Table
     episodes: pa.Table
-    _columns: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    _columns: dict[str, Any] | None = field(default=None, repr=False)
 
     @property
     def layout(self) -> Layout:
@@ -819,28 +1365,44 @@ class Dataset:
     def __len__(self) -> int:
         return self.episodes.num_rows
 
-    def step_arrays(self) -> dict[str, np.ndarray]:
-        """Every step column as numpy; ``observation`` as a dict of (S, ...) arrays."""
+    def step_arrays(self) -> dict[str, Any]:
+        """Every step column as numpy; ``observation`` as a dict of (S, ...) arrays with every
+        key of the observation space, in its order (the keys fixed within an episode come from
+        the episode table's ``constant_observation``, repeated over the episode's steps)."""
         if self._columns is None:
             cols: dict[str, Any] = {
                 c: self.steps.column(c).to_numpy()
                 for c in self.steps.column_names
                 if c != "observation"
             }
-            cols["observation"] = observations_from_arrow(
+            per_step = observations_from_arrow(
                 self.steps.column("observation"), self.observation_space
             )
+            constant = observations_from_arrow(
+                self.episodes.column("constant_observation"), self.observation_space
+            )
+            row = cols["episode_id"]  # episode ids are the episode table's row numbers
+            cols["observation"] = {
+                k: per_step[k] if k in per_step else constant[k][row]
+                for k in self.observation_space.spaces
+            }
             self._columns = cols
         return self._columns
+
+    def final_observations(self) -> dict[str, np.ndarray]:
+        """Each episode's observation after its last step: (E, ...) arrays with every key of
+        the observation space (``final_observation`` completed by ``constant_observation``)."""
+        space = self.observation_space
+        final = observations_from_arrow(self.episodes.column("final_observation"), space)
+        constant = observations_from_arrow(self.episodes.column("constant_observation"), space)
+        return {k: final[k] if k in final else constant[k] for k in space.spaces}
 
     def iter_episodes(self, indices: Sequence[int] | None = None) -> Iterator[Episode]:
         """The episodes, in order (or those of ``indices``)."""
         cols = self.step_arrays()
         lengths = self.episodes.column("length").to_numpy()
         offsets = np.concatenate([[0], np.cumsum(lengths)])
-        final = observations_from_arrow(
-            self.episodes.column("final_observation"), self.observation_space
-        )
+        final = self.final_observations()
         seeds = self.episodes.column("seed").to_numpy()
         success = self.episodes.column("success").to_numpy()
         opt = self.episodes.column("optimal_length").to_numpy()
@@ -994,7 +1556,7 @@ def verify(
     assert r.observations is not None
     for k in OBS_KEYS:
         same[f"observation.{k}"] = np.array_equal(r.observations[k], steps["observation"][k])
-    final = observations_from_arrow(ds.episodes.column("final_observation"), ds.observation_space)
+    final = ds.final_observations()
     fin = observe(r.final)
     for k in OBS_KEYS:
         same[f"final_observation.{k}"] = np.array_equal(fin[k], final[k])
@@ -1124,7 +1686,9 @@ def download(
                 expected = meta["files"][name]["sha256"]
                 task = bar.add(f"{spec.id} {name}", meta["files"][name]["bytes"])
                 dl = downloader or ResumingDownloader(
-                    retries=retries, backoff=backoff, on_bytes=lambda n, t, k=task: bar.update(k, n)
+                    retries=retries,
+                    backoff=backoff,
+                    on_bytes=functools.partial(_bar_bytes, bar, task),
                 )
                 asset = f"{url}/{spec.asset_name(name)}"
                 try:
@@ -1147,6 +1711,10 @@ def download(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return folder
+
+
+def _bar_bytes(bar: _ByteProgress, task: int, done: int, total: int | None) -> None:
+    bar.update(task, done)
 
 
 class _ByteProgress:
@@ -1295,7 +1863,9 @@ def export_mcap(
                 )
             w.add_metadata("recallgrid.dataset", {"metadata.json": json.dumps(ds.metadata)})
             t, seq = 0, 0
-            ep_rows = ds.episodes.drop_columns(["final_observation"]).to_pylist()
+            ep_rows = ds.episodes.drop_columns(
+                ["constant_observation", "final_observation"]
+            ).to_pylist()
             for ep, row in zip(ds.iter_episodes(), ep_rows, strict=True):
                 msg = dict(row)
                 msg["final_observation"] = {k: v.tolist() for k, v in ep.final_observation.items()}
@@ -1350,7 +1920,13 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build datasets into the cache (deterministic)")
     b.add_argument("id", help="a dataset id or 'all'")
     b.add_argument("--episodes", type=int, default=DEFAULT_EPISODES)
-    b.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
+    b.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes (default 1: one builds 1,000 episodes in a fraction of a second, and "
+        "starting more costs seconds; worth it for builds of many thousand episodes)",
+    )
     b.add_argument(
         "--write-cards",
         action="store_true",

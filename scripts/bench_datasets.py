@@ -4,18 +4,24 @@
 
 Builds each layout's greedy dataset into a temporary cache (after one warm-up build that compiles
 the numba kernels) and prints steps/s of the whole build: maps, expert play with observations,
-optimal plans, Parquet files, checksums and metadata. The best of ``--repeats`` runs is kept.
+optimal plans, Parquet files, checksums and metadata. The best of ``--repeats`` runs is kept; the
+total is all layouts' steps over the sum of their best times, against the target of issue 5
+(200,000 steps/s on the 2-core development machine). The load average is printed too: other
+processes on the machine slow the build down.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 
 from benchmark import datasets
 from benchmark.layouts import LAYOUT_NAMES
+
+TARGET = 200_000  # greedy transitions per second (issue 5)
 
 
 def main() -> None:
@@ -25,6 +31,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
     total_steps = total_s = 0.0
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as cache:
         datasets.build("recallgrid/cross/greedy-v0", 20, cache, workers=1)  # numba warm-up
         for layout in LAYOUT_NAMES:
@@ -38,9 +45,15 @@ def main() -> None:
             total_steps += steps
             total_s += best
             print(f"{did:36s} {steps:8,d} steps {best:6.3f} s {steps / best:10,.0f} steps/s")
+    rate = total_steps / total_s
     print(
         f"{'greedy, all layouts':36s} {int(total_steps):8,d} steps {total_s:6.3f} s "
-        f"{total_steps / total_s:10,.0f} steps/s (workers={args.workers})"
+        f"{rate:10,.0f} steps/s (workers={args.workers})"
+    )
+    verdict = "met" if rate >= TARGET else "NOT met"
+    print(
+        f"target {TARGET:,} steps/s: {verdict} ({os.cpu_count()} CPUs, load average "
+        f"{load:.2f} -> {os.getloadavg()[0]:.2f})"
     )
 
 

@@ -20,6 +20,9 @@ import pytest
 
 import benchmark  # noqa: F401 (registers the env ids)
 from benchmark import datasets as D
+from benchmark.experts import optimal_plan
+from benchmark.generator import generate_map
+from benchmark.layouts import LAYOUT_NAMES
 from benchmark.observation import observation_space
 
 EPISODES = 20
@@ -85,15 +88,30 @@ def test_build__step_table_schema(built: tuple[Path, Path]) -> None:
         "terminated", "truncated", "subgoal", "picked", "inventory",
     ]  # fmt: skip
     assert ds.steps.column_names == expected
+    # The observation's keys are split: those a step changes in the step table, those fixed by
+    # the map once per episode; both in the space's order, together every key of the space.
+    assert sorted(D.STEP_KEYS + D.EPISODE_KEYS) == sorted(space.spaces)
     obs_type = ds.steps.schema.field("observation").type
     assert pa.types.is_struct(obs_type)
-    assert [f.name for f in obs_type] == list(space.spaces)
-    walls = obs_type.field("walls").type
+    assert [f.name for f in obs_type] == [k for k in space.spaces if k in D.STEP_KEYS]
+    position = obs_type.field("position").type
+    assert pa.types.is_fixed_size_list(position) and position.value_type == pa.int64()
+    assert ds.episodes.column_names == [
+        "episode_id", "seed", "length", "return", "success", "recalls", "optimal_length",
+        "constant_observation", "final_observation",
+    ]  # fmt: skip
+    constant = ds.episodes.schema.field("constant_observation").type
+    assert [f.name for f in constant] == [k for k in space.spaces if k in D.EPISODE_KEYS]
+    walls = constant.field("walls").type
     assert pa.types.is_fixed_size_list(walls) and walls.list_size == ds.layout.board.rows
     assert pa.types.is_fixed_size_list(walls.value_type)
-    assert ds.episodes.column_names[:7] == [
-        "episode_id", "seed", "length", "return", "success", "recalls", "optimal_length",
-    ]  # fmt: skip
+    final = ds.episodes.schema.field("final_observation").type
+    assert [f.name for f in final] == [f.name for f in obs_type]
+    # Loading gives every key for every step, and the final observations whole.
+    observations = ds.step_arrays()["observation"]
+    assert list(observations) == list(space.spaces)
+    assert all(len(v) == ds.steps.num_rows for v in observations.values())
+    assert list(ds.final_observations()) == list(space.spaces)
     assert ds.episodes.num_rows == EPISODES
     assert ds.steps.num_rows == sum(ds.episodes.column("length").to_pylist())
     # Rows are in (episode, step) order and seeds are the training seeds 0..n-1.
@@ -147,8 +165,48 @@ def test_build__chunks_and_workers_do_not_change_content(
     monkeypatch.setattr(D, "CHUNK_EPISODES", 7)
     D.build(GREEDY, EPISODES, tmp_path, workers=1)
     a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
-    for name in D.FILES:
-        assert a["files"][name]["content_sha256"] == b["files"][name]["content_sha256"]
+    assert a["files"] == b["files"]  # the same bytes: chunks are joined before writing
+    assert a["ref_min_score"] == b["ref_min_score"]  # played on seeds 0..19 either way
+    assert D._chunks(1000, 1) == [(0, 7)] + [(k, 7) for k in range(7, 994, 7)] + [(994, 6)]
+    monkeypatch.setattr(D, "CHUNK_EPISODES", 1000)
+    assert D._chunks(2500, 1) == [(0, 1000), (1000, 1000), (2000, 500)]
+    assert D._chunks(1000, 2) == [(0, 500), (500, 500)]
+
+
+@pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
+def test_generate_maps__the_maps_of_generate_map(layout_name: str) -> None:
+    layout = D._layout(layout_name)
+    seeds = [*range(300), 999_999, 123_456_789, 1_000_000_000]
+    for seed, got in zip(seeds, D.generate_maps(layout, seeds), strict=True):
+        ref = generate_map(layout, seed)
+        assert got == ref and got.attempts == ref.attempts, seed
+        assert not got.values.flags.writeable and not got.history.flags.writeable
+    assert D.generate_maps(layout, []) == []
+
+
+@pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
+def test_optimal_plans__the_plans_of_optimal_plan(layout_name: str) -> None:
+    layout = D._layout(layout_name)
+    maps = D.generate_maps(layout, range(150))
+    plans = D.optimal_plans(layout, maps)
+    for b, m in enumerate(maps):
+        ref = optimal_plan(layout, m)
+        n = int(plans.lengths[b])
+        assert n == len(ref), m.seed
+        np.testing.assert_array_equal(plans.actions[b, :n], ref.actions)
+        np.testing.assert_array_equal(plans.picks[b, :n], ref.picks)
+        np.testing.assert_array_equal(plans.subgoals[b, :n], D.plan_subgoals(ref.picks))
+    threaded = D.optimal_plans(layout, maps, threads=3)
+    for name in ("actions", "picks", "subgoals", "lengths"):
+        np.testing.assert_array_equal(getattr(threaded, name), getattr(plans, name))
+    # As a policy it plays what PlanPolicy of the plans' action lists plays.
+    a = D.PlanPolicy.from_padded(plans.actions, plans.lengths, plans.subgoals)
+    b = D.PlanPolicy(
+        [plans.actions[i, :n] for i, n in enumerate(plans.lengths)],
+        [plans.subgoals[i, :n] for i, n in enumerate(plans.lengths)],
+    )
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.subgoals, b.subgoals)
 
 
 def test_content_checksum__ignores_encoding_but_not_values(built: tuple[Path, Path]) -> None:
@@ -432,6 +490,15 @@ def test_duckdb_and_pandas_read_the_files_as_they_are(built: tuple[Path, Path]) 
         f"SELECT observation.position FROM '{steps}' WHERE step = 0 LIMIT 1"
     ).fetchone()
     assert list(pos) == ds.steps.column("observation")[0]["position"].as_py()
+    # The card's join gives every observation field of a step.
+    episodes = (folder / "episodes.parquet").as_posix()
+    walls, position = con.execute(
+        f"SELECT e.constant_observation.walls, s.observation.position FROM '{steps}' s "
+        f"JOIN '{episodes}' e USING (episode_id) WHERE s.episode_id = 3 AND s.step = 2"
+    ).fetchone()
+    ep = next(ds.iter_episodes([3]))
+    assert [list(row) for row in walls] == ep.observations["walls"][2].tolist()
+    assert list(position) == ep.observations["position"][2].tolist()
     eps = pd.read_parquet(folder / "episodes.parquet")
     assert list(eps["seed"]) == list(range(EPISODES))
 
