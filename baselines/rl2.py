@@ -33,17 +33,13 @@ from torch import nn
 
 from baselines import checkpoints
 from baselines.features import cells, upper_dim, upper_features
+from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError
-from benchmark.experts import optimal_plan
-from benchmark.generator import generate_map
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
 from benchmark.observation import observe
-from benchmark.rollout import run_batch
 from benchmark.rules import State, init_state, reset_slots, step
 
 ARCHITECTURE = "baselines.rl2"
-TRAIN_MAP_SEEDS = (0, 900_000_000)
-VALIDATION_SEED_START = 900_000_000
 
 
 @dataclass
@@ -72,14 +68,16 @@ class RL2Config:
     """GAE lambda."""
     clip: float = 0.2
     """PPO ratio clip."""
-    epochs: int = 4
+    epochs: int = 3
     """PPO epochs per iteration."""
-    minibatches: int = 4
+    minibatches: int = 2
     """Minibatches per epoch (split over environments, sequences kept whole)."""
     entropy: float = 0.01
     """Entropy bonus weight."""
     value: float = 0.5
     """Value loss weight."""
+    reward_scale: float = 0.1
+    """Rewards are multiplied by this for the value targets (returns of about -80 otherwise)."""
     eval_every: int = 25
     """Iterations between evaluations on the validation maps (training seeds)."""
     eval_maps: int = 64
@@ -117,7 +115,7 @@ class RL2Config:
         for name in ("gamma", "lam"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name}: must be in [0, 1], got {getattr(self, name)}")
-        for name in ("lr", "clip", "time_limit_s"):
+        for name in ("lr", "clip", "time_limit_s", "reward_scale"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
         return self
@@ -268,15 +266,9 @@ class RL2Trainer:
         self.elapsed = 0.0
         self.curves: list[dict[str, Any]] = []
         b = cfg.envs
-        self.state: State = init_state(self.layout, self._new_maps(b))
+        self.state: State = init_state(self.layout, training_maps(self.layout, self.rng, b))
         self.actor = RL2Actor(self.layout, self.net, b)
-        seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + cfg.eval_maps)
-        self.val_maps = [generate_map(self.layout, s) for s in seeds]
-        self.val_optimal = np.array([len(optimal_plan(self.layout, m)) for m in self.val_maps])
-
-    def _new_maps(self, k: int) -> list:
-        seeds = self.rng.integers(*TRAIN_MAP_SEEDS, size=k)
-        return [generate_map(self.layout, int(s)) for s in seeds]
+        self.validation = Validation(self.layout, cfg.eval_maps)
 
     def _collect(self) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         cfg, state, actor = self.cfg, self.state, self.actor
@@ -298,14 +290,14 @@ class RL2Trainer:
                 "action": action,
                 "logp": logp.numpy(),
                 "value": value.numpy(),
-                "reward": out["reward"].astype(np.float32),
+                "reward": (out["reward"] * cfg.reward_scale).astype(np.float32),
                 "done": done.astype(np.float32),
             }
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             ended = np.flatnonzero(done)
             if len(ended):
-                reset_slots(state, ended, self._new_maps(len(ended)))
+                reset_slots(state, ended, training_maps(self.layout, self.rng, len(ended)))
                 actor.reset(ended)
         h_save = actor.h.clone()
         _, last_value = actor.forward(actor.inputs(observe(state)))
@@ -364,19 +356,12 @@ class RL2Trainer:
         return float(np.mean(losses))
 
     def evaluate(self) -> dict[str, float]:
-        actor = RL2Actor(self.layout, self.net, len(self.val_maps))
+        actor = RL2Actor(self.layout, self.net, len(self.validation.maps))
 
         def policy(state: State) -> tuple[np.ndarray, np.ndarray]:
             return actor.greedy(observe(state)), np.full(state.batch_size, -2, np.int64)
 
-        roll = run_batch(self.layout, self.val_maps, policy)
-        success = roll.success
-        speed = np.where(success, self.val_optimal / np.maximum(roll.lengths, 1), 0.0)
-        return {
-            "val_success": float(success.mean()),
-            "val_return": float(roll.returns.mean()),
-            "val_speed": float(speed.mean()),
-        }
+        return self.validation.evaluate(policy)
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -37,6 +37,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from baselines import checkpoints
 from baselines.agent import Controller
 from baselines.features import upper_dim
+from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError, TrainConfig
 from baselines.networks import RND, masked
 from baselines.replay import Replay
@@ -46,15 +47,10 @@ from baselines.transitions import (
     lower_reward,
     upper_reward,
 )
-from benchmark.experts import optimal_plan
-from benchmark.generator import generate_map
 from benchmark.layouts import load_layout
 from benchmark.observation import observe
-from benchmark.rollout import run_batch
 from benchmark.rules import State, init_state, reset_slots, step
 
-TRAIN_MAP_SEEDS = (0, 900_000_000)  # online training maps are drawn from this range
-VALIDATION_SEED_START = 900_000_000  # validation maps: training seeds, never evaluation ones
 CURVE_FIELDS = (
     "step",
     "phase",
@@ -117,9 +113,7 @@ class Trainer:
         self.elapsed = 0.0
         self.state: State | None = None
         self.updates = 0
-        seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + cfg.eval_maps)
-        self.val_maps = [generate_map(self.layout, s) for s in seeds]
-        self.val_optimal = np.array([len(optimal_plan(self.layout, m)) for m in self.val_maps])
+        self.validation = Validation(self.layout, cfg.eval_maps)
 
     @staticmethod
     def _level(net: torch.nn.Module, cfg: TrainConfig) -> Level:
@@ -211,13 +205,9 @@ class Trainer:
     # ----------------------------------------------------------------------------------------
     # Online play
 
-    def _new_maps(self, k: int) -> list:
-        seeds = self.rng.integers(*TRAIN_MAP_SEEDS, size=k)
-        return [generate_map(self.layout, int(s)) for s in seeds]
-
     def _start_online(self) -> None:
         b, f = self.cfg.envs, upper_dim(self.layout)
-        self.state = init_state(self.layout, self._new_maps(b))
+        self.state = init_state(self.layout, training_maps(self.layout, self.rng, b))
         self.controller.begin(b)
         n1 = self.layout.board.num_items + 1
         p = self.cfg.upper_period
@@ -308,7 +298,7 @@ class Trainer:
             self._close_segments(
                 done_slots, seg["x"][done_slots], seg["mask"][done_slots], done=True
             )
-            reset_slots(state, done_slots, self._new_maps(len(done_slots)))
+            reset_slots(state, done_slots, training_maps(self.layout, self.rng, len(done_slots)))
             self.controller.reset(done_slots)
 
     def _hindsight(
@@ -356,20 +346,13 @@ class Trainer:
             self.lower.net,
             self.cfg.upper_period,  # type: ignore[arg-type]
         )
-        ctrl.begin(len(self.val_maps))
+        ctrl.begin(len(self.validation.maps))
 
         def policy(state: State) -> tuple[np.ndarray, np.ndarray]:
             actions, subgoals, _ = ctrl.act(observe(state))
             return actions, subgoals
 
-        roll = run_batch(self.layout, self.val_maps, policy)
-        success = roll.success
-        speed = np.where(success, self.val_optimal / np.maximum(roll.lengths, 1), 0.0)
-        return {
-            "val_success": float(success.mean()),
-            "val_return": float(roll.returns.mean()),
-            "val_speed": float(speed.mean()),
-        }
+        return self.validation.evaluate(policy)
 
     def _training_info(self, complete: bool) -> dict[str, Any]:
         last = self.curves[-1] if self.curves else {}

@@ -54,7 +54,7 @@ def load_scores(scores_dir: Path) -> list[dict[str, Any]]:
 
 
 # The paper's row order (baselines.methods names).
-BASELINE_ORDER = ("base", "cql", "cql-star", "cql-r", "cql-star-r", "ip", "ip-mr", "rh-mr")
+BASELINE_ORDER = ("base", "cql", "cql-star", "cql-r", "cql-star-r", "ip", "ip-mr", "rh-mr", "rl2")
 
 
 def seed_stats(summaries: list[dict[str, Any]], key: str) -> tuple[float, float] | None:

@@ -1,14 +1,16 @@
 """Reproduce the baselines' rows of LEADERBOARD.md: every command behind every number.
 
-    python scripts/reproduce_baselines.py train    # 8 methods x 4 layouts x 3 seeds into checkpoints/
-    python scripts/reproduce_baselines.py score    # score every checkpoint on its evaluation set
-    python scripts/reproduce_baselines.py times    # training time per (method, layout), from the configs
-    python scripts/reproduce_baselines.py all      # the three, then `recallgrid leaderboard`
+    python scripts/reproduce_baselines.py train  # 8 methods + RL² x 4 layouts x 3 seeds
+    python scripts/reproduce_baselines.py score  # score every checkpoint on its evaluation set
+    python scripts/reproduce_baselines.py times  # training time per (method, layout)
+    python scripts/reproduce_baselines.py all    # the three, then `recallgrid leaderboard`
 
 ``train`` skips a run whose checkpoint is complete with the same config, and resumes one that
 was stopped; runs spread over local processes through ``benchmark.executor`` (one per core).
 ``score`` re-scores the committed checkpoints from a fresh clone; each run is equivalent to
-``recallgrid score checkpoints/<layout>/<method>/seed<S> --layout <layout> --no-record``.
+``recallgrid score checkpoints/<layout>/<method>/seed<S> --layout <layout> --no-record``, and
+each training run to ``recallgrid train <method> --layout <layout> --seed <S>`` (RL²:
+``recallgrid train rl2 --layout <layout> --seed <S>``) with the defaults of the configs.
 Training uses only training seeds; the evaluation maps are never seen before scoring.
 """
 
@@ -25,6 +27,7 @@ from rich.console import Console
 from rich.table import Table
 
 from baselines.methods import METHODS, TrainConfig
+from baselines.rl2 import RL2Config
 from benchmark.executor import get_executor
 from benchmark.layouts import LAYOUT_NAMES
 
@@ -34,81 +37,102 @@ SCORES = ROOT / "leaderboard" / "scores" / "baselines"
 SEEDS = (0, 1, 2)
 
 
-def configs(methods: list[str], layouts: list[str], seeds: list[int]) -> list[TrainConfig]:
-    return [
-        TrainConfig(m, layout=lay, seed=s, out=CHECKPOINTS / lay / m / f"seed{s}")
-        for lay in layouts
-        for m in methods
-        for s in seeds
-    ]
+Config = TrainConfig | RL2Config
+METHOD_NAMES = (*METHODS, "rl2")
 
 
-def _done(cfg: TrainConfig) -> bool:
+def configs(methods: list[str], layouts: list[str], seeds: list[int]) -> list[Config]:
+    out: list[Config] = []
+    for lay in layouts:
+        for m in methods:
+            for s in seeds:
+                folder = CHECKPOINTS / lay / m / f"seed{s}"
+                if m == "rl2":
+                    out.append(RL2Config(layout=lay, seed=s, out=folder))
+                else:
+                    out.append(TrainConfig(m, layout=lay, seed=s, out=folder))
+    return out
+
+
+def method_of(cfg: Config) -> str:
+    return cfg.method if isinstance(cfg, TrainConfig) else "rl2"
+
+
+def label_of(cfg: Config) -> str:
+    return cfg.spec.label if isinstance(cfg, TrainConfig) else "RL²"
+
+
+def _done(cfg: Config) -> bool:
     path = cfg.folder / "config.json"
     if not path.is_file():
         return False
     config = json.loads(path.read_text())
-    return bool(config["training"]["complete"]) and config["train"] == cfg.to_dict()
+    want = cfg.to_dict() | {"resume": False}
+    return bool(config["training"]["complete"]) and config["train"] == want
 
 
-def _train(cfg: TrainConfig) -> tuple[str, float]:
+def _train(cfg: Config) -> tuple[str, float]:
+    from baselines.rl2 import RL2Trainer
     from baselines.train import Trainer
 
     cfg.resume = (cfg.folder / "resume.json").is_file()
-    Trainer(cfg, progress=False).run()
+    if isinstance(cfg, RL2Config):
+        RL2Trainer(cfg, progress=False).run()
+    else:
+        Trainer(cfg, progress=False).run()
     cfg.resume = False
     seconds = json.loads((cfg.folder / "config.json").read_text())["training"]["seconds"]
     return str(cfg.folder), float(seconds)
 
 
-def train(cfgs: list[TrainConfig], workers: int | None) -> None:
+def train(cfgs: list[Config], workers: int | None) -> None:
     todo = [c for c in cfgs if not _done(c)]
     print(f"{len(cfgs) - len(todo)} of {len(cfgs)} runs already complete; training {len(todo)}")
     for folder, seconds in get_executor(workers).map(_train, todo, desc="training"):
         print(f"{folder}: {seconds:.1f} s")
 
 
-def score_all(cfgs: list[TrainConfig], workers: int | None) -> None:
+def score_all(cfgs: list[Config], workers: int | None) -> None:
     from benchmark.scoring import score
 
     for cfg in cfgs:
         doc = score(str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True)
         training = json.loads((cfg.folder / "config.json").read_text())["training"]
         doc |= {
-            "method": cfg.spec.label,
+            "method": label_of(cfg),
             "seed": cfg.seed,
             "checkpoint": str(cfg.folder),
             "training_seconds": training["seconds"],
         }
-        out = SCORES / cfg.method / f"{cfg.layout}-seed{cfg.seed}.json"
+        out = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
         s = doc["layouts"][cfg.layout]
         print(
-            f"{cfg.layout:>16} {cfg.spec.label:>8} seed {cfg.seed}: success "
+            f"{cfg.layout:>16} {label_of(cfg):>8} seed {cfg.seed}: success "
             f"{s['success_rate']:.3f}, speed {s['speed_wrt_optimal']:.3f}"
         )
 
 
-def times(cfgs: list[TrainConfig]) -> None:
+def times(cfgs: list[Config]) -> None:
     table = Table("Method", *LAYOUT_NAMES, title="training seconds per run: mean (max)")
-    for m in dict.fromkeys(c.method for c in cfgs):
+    for m in dict.fromkeys(method_of(c) for c in cfgs):
         row = []
         for lay in LAYOUT_NAMES:
             secs = [
                 json.loads((c.folder / "config.json").read_text())["training"]["seconds"]
                 for c in cfgs
-                if c.method == m and c.layout == lay and (c.folder / "config.json").is_file()
+                if method_of(c) == m and c.layout == lay and (c.folder / "config.json").is_file()
             ]
             row.append(f"{statistics.mean(secs):.0f} ({max(secs):.0f})" if secs else "—")
-        table.add_row(METHODS[m].label, *row)
+        table.add_row(METHODS[m].label if m in METHODS else "RL²", *row)
     Console().print(table)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("command", choices=("train", "score", "times", "all"))
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--methods", nargs="+", default=list(METHOD_NAMES), choices=METHOD_NAMES)
     p.add_argument("--layouts", nargs="+", default=list(LAYOUT_NAMES), choices=LAYOUT_NAMES)
     p.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")
