@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -13,7 +14,13 @@ from benchmark.generator import Map, generate_map
 from benchmark.layouts import Layout, load_layout
 from benchmark.observation import SlotObserver, observation_space
 from benchmark.render import render_ansi, render_rgb
-from benchmark.rules import RECALL, State, init_state, step
+from benchmark.rules import State, init_state, single_stepper
+
+_INT64 = np.int64  # what Discrete.sample() returns
+
+
+class ResetNeeded(gym.error.ResetNeeded, RuntimeError):
+    """``step()`` or ``render()`` before ``reset()``: the env enforces the order itself."""
 
 
 def check_action(action: Any) -> int:
@@ -89,17 +96,19 @@ class RecallGridEnv(gym.Env):
         self.render_mode = render_mode
         self.observation_space = observation_space(self.layout)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._goal = float(self.layout.goal_score)
         self._state: State | None = None
         self._map: Map | None = None
         self._observer: SlotObserver | None = None
-        self._action = np.zeros(1, np.int64)
-        self._info_cache: dict[str, Any] = {}
+        self._step_slot: Callable[[int], tuple] | None = None  # bound to self._state
+        self._revealed: list[str] = []
+        self._map_seed = -1
 
     @property
     def state(self) -> State:
         """The batch-of-one core state (hidden values included: not for policies)."""
         if self._state is None:
-            raise RuntimeError("call reset() before using the environment")
+            raise ResetNeeded("call reset() before using the environment")
         return self._state
 
     def reset(
@@ -113,40 +122,75 @@ class RecallGridEnv(gym.Env):
             map_seed = seed if seed is not None else int(self.np_random.integers(2**62))
             m = generate_map(self.layout, map_seed)
         self._map = m
+        self._map_seed = int(m.seed)
+        # A fresh state each episode: a caller may keep the last episode's ``env.state``.
         self._state = init_state(self.layout, [m])
-        self._observer = SlotObserver(self._state, 0)
-        return self._observer.observe(True), self._info(-1, True)
+        self._step_slot = single_stepper(self._state)
+        if self._observer is None:
+            self._observer = SlotObserver(self._state, 0)
+            obs = self._observer.observe()
+        else:
+            obs = self._observer.reset(self._state, 0)
+        self._revealed = []
+        info = {
+            "inventory": 0.0,
+            "revealed": [],
+            "recalls": 0,
+            "map_seed": self._map_seed,
+            "is_success": self._goal <= 0.0,
+            "steps": 0,
+            "picked": -1,
+        }
+        return obs, info
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        if self._observer is None:
-            raise RuntimeError("call reset() before step()")
-        if self._state.slots[0]["done"]:  # type: ignore[union-attr]
-            raise RuntimeError("the episode has ended: call reset() before step()")
-        a = self._action[0] = check_action(action)
-        reward, terminated, truncated, picked, _ = step(self._state, self._action)[0].item()  # type: ignore[arg-type]
-        changed = picked >= 0 or a == RECALL
-        return (
-            self._observer.observe(changed),
+        t = type(action)
+        if t is not _INT64 and (t is not int or not 0 <= action < NUM_ACTIONS):
+            action = check_action(action)
+        step_slot = self._step_slot
+        if step_slot is None:
+            raise ResetNeeded("call reset() before step()")
+        (
+            status,
             reward,
             terminated,
             truncated,
-            self._info(picked, changed),
-        )
+            picked,
+            revealed,
+            recalled,
+            pos,
+            steps,
+            recalls,
+            inventory,
+        ) = step_slot(action)
+        if status:
+            if status == 2:
+                raise RuntimeError("the episode has ended: call reset() before step()")
+            check_action(action)  # out of range: raises ValueError
+        if revealed:
+            known = self._state.known[0]  # type: ignore[union-attr]
+            self._revealed = [ITEM_TYPES[k] for k in range(len(known)) if known[k]]
+        obs = self._observer.step(pos, steps, picked, recalled, inventory)  # type: ignore[union-attr]
+        info = {
+            "inventory": inventory,
+            "revealed": self._revealed.copy(),
+            "recalls": recalls,
+            "map_seed": self._map_seed,
+            "is_success": inventory >= self._goal,
+            "steps": steps,
+            "picked": picked,
+        }
+        return obs, reward, terminated, truncated, info
 
-    def _info(self, picked: int, changed: bool) -> dict[str, Any]:
-        seed, _, _, steps, recalls, inventory, _ = self.state.slots[0].item()
-        if changed:
-            self._info_cache = {
-                "inventory": inventory,
-                "revealed": [ITEM_TYPES[t] for t in np.flatnonzero(self.state.known[0])],
-                "recalls": recalls,
-                "map_seed": seed,
-                "is_success": inventory >= self.layout.goal_score,
-            }
-        info = dict(self._info_cache)
-        info["steps"] = steps
-        info["picked"] = picked
-        return info
+    def __getstate__(self) -> dict[str, Any]:
+        d = self.__dict__.copy()
+        d["_step_slot"] = None  # a compiled entry point: rebound on unpickling
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
+        if self._state is not None:
+            self._step_slot = single_stepper(self._state)
 
     def render(self) -> str | np.ndarray | None:
         if self.render_mode == "ansi":

@@ -2,7 +2,7 @@
 
 Everything that moves the agent, picks up items, recalls or pays rewards is here; the gymnasium
 env, the vector env, the experts, the recorder and the scorer all call :func:`step`. A single env
-is a batch of one.
+is a batch of one, stepped through :func:`single_stepper`, which runs the same compiled kernel.
 
 ``step`` advances the state in place: at batch 4096 a copy would cost more than the step itself.
 ``State.copy()`` gives an independent snapshot where one is needed.
@@ -10,7 +10,8 @@ is a batch of one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
 import numba
@@ -169,7 +170,75 @@ def step(state: State, actions: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+def single_stepper(state: State) -> Callable[[int], tuple]:
+    """A function stepping a batch of one with one action, for a single env's hot loop.
+
+    ``f(action)`` runs the compiled kernel of :func:`step` and returns ``(status, reward,
+    terminated, truncated, picked, revealed, recalled, pos, steps, recalls, inventory)`` as
+    Python scalars, the last four after the step. ``status`` is 0 for a step taken, 1 for an
+    action outside 0-4 and 2 for an episode already ended; both leave the state untouched.
+    ``action`` must be an ``int`` or ``np.int64`` in the int64 range.
+
+    The compiled entry point is called directly with the state's arrays bound once here, which
+    skips numba's per-call type dispatch (half the cost of a call). The arrays must therefore not
+    be replaced in ``state`` afterwards; writing into them (as :func:`reset_slots` does) is fine.
+    """
+    if len(state.slots) != 1:
+        raise ValueError(f"single_stepper needs a batch of one, got {len(state.slots)}")
+    arrays = (
+        state.move,
+        state.slots,
+        state.cell_item,
+        state.item_types,
+        state.present,
+        state.known,
+        state.values,
+        np.zeros(1, np.int64),  # the action, written by the kernel
+        np.empty(1, TRANSITION_DTYPE),
+    )
+    # numba.typeof of a record array takes ~40 us, so entry points are looked up by what
+    # determines an array's numba type: dtype, ndim, layout, writability and alignment.
+    key = tuple(
+        (
+            a.dtype,
+            a.ndim,
+            a.flags.c_contiguous,
+            a.flags.f_contiguous,
+            a.flags.writeable,
+            a.flags.aligned,
+        )
+        for a in arrays
+    )
+    entry = _ENTRY_POINTS.get(key)
+    if entry is None:
+        move, slots, cell_item, item_types, present, known, values, actions, out = map(
+            numba.typeof, arrays
+        )
+        i64, f64 = numba.int64, numba.float64
+        sig = (move, f64, i64, slots, cell_item, item_types, present, known, values, actions, out)
+        entry = _ENTRY_POINTS[key] = _step_one_kernel.compile((*sig, i64))
+    move, slots, cell_item, item_types, present, known, values, actions, out = arrays
+    goal, horizon = float(state.layout.goal_score), int(state.layout.horizon)
+    return functools.partial(
+        entry,
+        move,
+        goal,
+        horizon,
+        slots,
+        cell_item,
+        item_types,
+        present,
+        known,
+        values,
+        actions,
+        out,
+    )
+
+
+_ENTRY_POINTS: dict[tuple, Callable] = {}
+
+
+@numba.njit(cache=True, inline="always")  # inlined into _step_one_kernel; Python calls it as is
 def _step_kernel(
     move, goal, horizon, actions, slots, cell_item, item_types, present, known, values, out
 ):
@@ -219,3 +288,47 @@ def _step_kernel(
         o.truncated = (not o.terminated) and slot.steps >= horizon
         slot.done = o.terminated or o.truncated
     return -1
+
+
+@numba.njit(cache=True)
+def _step_one_kernel(
+    move, goal, horizon, slots, cell_item, item_types, present, known, values, actions, out, a
+):
+    # A batch of one through the batched kernel itself, so that the rules stay in one place.
+    slot = slots[0]
+    o = out[0]
+    status = 2 if slot.done else 0
+    if status == 0:
+        actions[0] = a
+        if (
+            _step_kernel(
+                move,
+                goal,
+                horizon,
+                actions,
+                slots,
+                cell_item,
+                item_types,
+                present,
+                known,
+                values,
+                out,
+            )
+            >= 0
+        ):
+            status = 1
+    if status:
+        o.reward, o.terminated, o.truncated, o.picked, o.revealed = 0.0, False, False, -1, False
+    return (
+        status,
+        o.reward,
+        o.terminated,
+        o.truncated,
+        o.picked,
+        o.revealed,
+        status == 0 and a == RECALL,
+        slot.pos,
+        slot.steps,
+        slot.recalls,
+        slot.inventory,
+    )

@@ -19,15 +19,56 @@ from benchmark.rules import init_state, step
 
 
 def single_env_steps_per_s(env_id: str, n: int = 100_000) -> float:
+    """Steps per second of this process's CPU time (``time.process_time``), which other work on
+    the machine disturbs far less than wall time; on an idle machine the two agree."""
     env = gym.make(env_id)
     env.reset(seed=0)
     env.action_space.seed(0)
-    t = time.perf_counter()
+    t = time.process_time()
     for _ in range(n):
         _, _, term, trunc, _ = env.step(env.action_space.sample())
         if term or trunc:
             env.reset()
-    return n / (time.perf_counter() - t)
+    return n / (time.process_time() - t)
+
+
+def side_by_side(rounds: int = 3) -> tuple[float, float]:
+    """Best of ``rounds`` alternating runs of each env: the machine is shared, so each side gets
+    its least disturbed run, under the same conditions."""
+    ours, mg = [], []
+    for _ in range(rounds):
+        ours.append(single_env_steps_per_s("RecallGrid/Maze-v0", 50_000))
+        mg.append(single_env_steps_per_s("MiniGrid-Empty-8x8-v0", 10_000))
+    return max(ours), max(mg)
+
+
+def _best_us(f, n: int, rounds: int = 5) -> float:
+    best = float("inf")
+    for _ in range(rounds):
+        t = time.process_time()
+        for _ in range(n):
+            f()
+        best = min(best, (time.process_time() - t) / n * 1e6)
+    return best
+
+
+def single_env_breakdown(env_id: str = "RecallGrid/Maze-v0") -> dict[str, float]:
+    """Microseconds per loop iteration of :func:`single_env_steps_per_s`, by part."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    raw = env.unwrapped
+    horizon = raw.layout.horizon
+    action = np.int64(1)
+    env.step(action)  # the env checker's one-off first-step check
+    raw.state.slots["steps"] = -(10**12)  # never truncate: time steps alone
+    seeds = iter(range(10**6, 2 * 10**6))
+    return {
+        "env.step": _best_us(lambda: env.step(action), 20_000),
+        "action_space.sample": _best_us(env.action_space.sample, 20_000),
+        "reset / horizon": _best_us(env.reset, 300) / horizon,
+        "of which generate_map": _best_us(lambda: generate_map(raw.layout, next(seeds)), 300)
+        / horizon,
+    }
 
 
 def batched_steps_per_s(batch: int, layout: str = "maze", seconds: float = 2.0) -> float:
@@ -38,12 +79,12 @@ def batched_steps_per_s(batch: int, layout: str = "maze", seconds: float = 2.0) 
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 4, (64, batch))  # moves only, so nobody recalls or ends
     step(state, actions[0])
-    n, t = 0, time.perf_counter()
-    while time.perf_counter() - t < seconds:
+    n, t = 0, time.process_time()  # CPU time, as for the single env
+    while time.process_time() - t < seconds:
         for a in actions:
             step(state, a)
         n += len(actions) * batch
-    return n / (time.perf_counter() - t)
+    return n / (time.process_time() - t)
 
 
 def optimal_seconds(layout: str, maps: int = 160) -> float:
@@ -57,12 +98,16 @@ def optimal_seconds(layout: str, maps: int = 160) -> float:
 
 
 def main() -> None:
-    ours = single_env_steps_per_s("RecallGrid/Maze-v0")
-    mg = single_env_steps_per_s("MiniGrid-Empty-8x8-v0", 30_000)
-    print(f"single env, gymnasium.make, random actions: RecallGrid/Maze-v0 {ours:,.0f} steps/s")
+    ours, mg = side_by_side()
+    print(
+        "single env, gymnasium.make, random actions (CPU time, best of 3): "
+        f"RecallGrid/Maze-v0 {ours:,.0f} steps/s"
+    )
     print(f"MiniGrid-Empty-8x8-v0 {mg:,.0f} steps/s; ratio {ours / mg:.1f}x (target 20x)")
+    parts = ", ".join(f"{k} {v:.2f}" for k, v in single_env_breakdown().items())
+    print(f"  per RecallGrid step, us: {parts} (best of 5)")
     for b in (1, 64, 4096):
-        print(f"batched core, batch {b:>4}: {batched_steps_per_s(b):,.0f} steps/s")
+        print(f"batched core, batch {b:>4}: {batched_steps_per_s(b):,.0f} steps/s (CPU time)")
     for lay in LAYOUT_NAMES:
         s = optimal_seconds(lay)
         print(f"optimal expert {lay:>16}: 160 maps in {s:.3f} s ({160 / s:,.0f} maps/s)")

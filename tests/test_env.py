@@ -13,8 +13,13 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import FlattenObservation
 
 import benchmark
+from benchmark.constants import ITEM_TYPES
 from benchmark.env import RecallGridEnv
 from benchmark.experts import GreedyExpert
+from benchmark.generator import generate_map
+from benchmark.observation import observe
+from benchmark.rules import init_state, step
+from tests.conftest import make_map
 
 IDS = [f"RecallGrid/{name}-v0" for name in benchmark.ENV_LAYOUTS]
 GOLDEN = Path(__file__).parent / "data" / "golden_maze_seed7.json"
@@ -140,3 +145,109 @@ def test_vector_env__matches_single_envs_step_for_step():
             assert r == vr[k]
             for key in o:
                 assert np.array_equal(o[key], vobs[key][k])
+
+
+def _info_from_state(state, goal, picked):
+    s = state.slots[0]
+    return {
+        "inventory": float(s["inventory"]),
+        "revealed": [ITEM_TYPES[t] for t in np.flatnonzero(state.known[0])],
+        "recalls": int(s["recalls"]),
+        "map_seed": int(s["seed"]),
+        "is_success": bool(s["inventory"] >= goal),
+        "steps": int(s["steps"]),
+        "picked": picked,
+    }
+
+
+@pytest.mark.parametrize("layout", list(benchmark.ENV_LAYOUTS.values()))
+def test_step__agrees_with_the_batched_core_and_observe_step_for_step(layout):
+    # The env steps through a fast path (compiled entry point, incremental observation record);
+    # it must give exactly what rules.step and observe give on a parallel state.
+    env = RecallGridEnv(layout)
+    rng = np.random.default_rng(5)
+    for episode in range(6):
+        obs, info = env.reset(seed=40 + episode)
+        ref = init_state(env.layout, [generate_map(env.layout, 40 + episode)])
+        assert info == _info_from_state(ref, env.layout.goal_score, -1)
+        _assert_same_obs(obs, observe(ref, 0))
+        p_recall = (0.02, 0.2)[episode % 2]  # long walks that pick up, and frequent recalls
+        done = False
+        while not done:
+            a = 4 if rng.random() < p_recall else int(rng.integers(4))
+            action = (a, np.int64(a), np.int32(a))[int(rng.integers(3))]
+            obs, r, term, trunc, info = env.step(action)
+            t = step(ref, np.array([a]))[0]
+            assert (r, term, trunc) == (t["reward"], t["terminated"], t["truncated"])
+            assert type(r) is float and type(term) is bool and type(trunc) is bool
+            assert info == _info_from_state(ref, env.layout.goal_score, int(t["picked"]))
+            _assert_same_obs(obs, observe(ref, 0))
+            assert env.observation_space.contains(obs)
+            done = term or trunc
+        assert np.array_equal(env.state.slots, ref.slots)
+
+
+def _assert_same_obs(obs, expected):
+    assert list(obs) == list(expected)
+    for k, v in expected.items():
+        assert obs[k].dtype == v.dtype and obs[k].shape == v.shape, k
+        assert np.array_equal(obs[k], v), k
+        assert obs[k].flags.c_contiguous and obs[k].flags.aligned and obs[k].flags.writeable, k
+
+
+def test_step__reaching_the_goal_terminates_through_the_env(tiny):
+    env = RecallGridEnv(tiny)
+    obs, _ = env.reset(options={"map": make_map(tiny, [3, 8, 0, 0, 0])})
+    rewards = [env.step(a)[1] for a in (3, 3, 1)]  # right, right onto apple 0, down onto banana
+    assert rewards == [-0.5, 1.0, 11.0]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(0)
+
+
+def test_observations__share_no_memory_within_or_across_steps():
+    env = RecallGridEnv("maze")
+    seen = [env.reset(seed=2)[0]]
+    for a in (4, 0, 1, 2, 3, 4):
+        seen.append(env.step(a)[0])
+    arrays = [v for obs in seen for v in obs.values()]
+    for i, x in enumerate(arrays):
+        for y in arrays[i + 1 :]:
+            assert not np.shares_memory(x, y)
+
+
+@pytest.mark.parametrize("bad", [np.int64(5), np.int64(-1), 2**70])
+def test_step__out_of_range_int_actions_are_refused_and_change_nothing(bad):
+    env = RecallGridEnv("maze")
+    env.reset(seed=0)
+    env.step(1)
+    before = env.state.copy()
+    with pytest.raises(ValueError, match="invalid action"):
+        env.step(bad)
+    assert np.array_equal(env.state.slots, before.slots)
+    assert env.step(np.int64(1))[-1]["steps"] == 2
+
+
+def test_step_before_reset__raises_reset_needed():
+    env = RecallGridEnv("maze", render_mode="ansi")
+    for call in (lambda: env.step(0), env.render, lambda: env.state):
+        with pytest.raises(gym.error.ResetNeeded):
+            call()
+    with pytest.raises(RuntimeError):  # also a RuntimeError, as before
+        env.step(0)
+
+
+def test_pickled_env__continues_the_same_episode():
+    env = RecallGridEnv("cross")
+    env.reset(seed=4)
+    for a in (3, 3, 4, 1):
+        env.step(a)
+    clone = pickle.loads(pickle.dumps(env))
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        a = int(rng.integers(5))
+        o1, r1, te1, tr1, i1 = env.step(a)
+        o2, r2, te2, tr2, i2 = clone.step(a)
+        assert (r1, te1, tr1, i1) == (r2, te2, tr2, i2)
+        _assert_same_obs(o2, o1)
+        if te1 or tr1:
+            break

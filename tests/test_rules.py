@@ -11,7 +11,7 @@ from benchmark.constants import Action
 from benchmark.generator import generate_map
 from benchmark.layouts import load_layout
 from benchmark.observation import observe
-from benchmark.rules import init_state, step
+from benchmark.rules import init_state, single_stepper, step
 from tests.conftest import make_map
 
 U, D, L, R, RECALL = (int(a) for a in Action)
@@ -141,3 +141,47 @@ def test_property__batched_core_agrees_with_single_slots(name, seeds, action_see
             assert tb[k] == ts[0]
             assert batch.slots[k] == s.slots[0]
             assert np.array_equal(batch.present[k], s.present[0])
+
+
+@settings(max_examples=20, deadline=None)
+@given(layouts, st.integers(0, 2**40), st.lists(st.integers(-2, 6), min_size=1, max_size=200))
+def test_property__single_stepper_is_step_on_a_batch_of_one(name, seed, actions):
+    layout = load_layout(name)
+    m = generate_map(layout, seed)
+    fast, ref = init_state(layout, [m]), init_state(layout, [m])
+    f = single_stepper(fast)
+    for a in actions:
+        status, reward, term, trunc, picked, revealed, recalled, pos, steps, recalls, inv = f(a)
+        if ref.done[0]:
+            assert status == 2
+        elif not 0 <= a <= 4:
+            assert status == 1
+            with pytest.raises(ValueError):
+                step(ref, np.array([a]))
+        else:
+            assert status == 0
+            t = step(ref, np.array([a]))[0]
+            assert (reward, term, trunc, picked, revealed) == t.item()
+            assert recalled == (a == RECALL)
+        s = ref.slots[0]
+        assert (pos, steps, recalls, inv) == (s["pos"], s["steps"], s["recalls"], s["inventory"])
+        assert np.array_equal(fast.slots, ref.slots)
+        assert np.array_equal(fast.present, ref.present) and np.array_equal(fast.known, ref.known)
+
+
+def test_single_stepper__needs_a_batch_of_one(tiny):
+    with pytest.raises(ValueError, match="batch of one"):
+        single_stepper(init_state(tiny, [make_map(tiny, [3, 4, 0, 0, 0])] * 2))
+
+
+def test_observe__positions_are_row_col_of_the_cells(tiny):
+    s = init_state(tiny, [make_map(tiny, [3, 4, 0, 0, 0])] * 3)
+    step(s, np.array([R, D, R]))
+    cols = tiny.board.cols
+    for index in (None, 1, np.array([0, 2]), slice(1, 3)):
+        obs = observe(s, index)
+        sl = slice(None) if index is None else index
+        assert np.array_equal(obs["position"], np.stack(np.divmod(s.pos[sl], cols), -1))
+        rc = obs["item_positions"]
+        assert np.array_equal(rc[..., 0] * cols + rc[..., 1], s.item_cells[sl])
+        assert obs["position"].dtype == np.int64 and obs["position"].flags.writeable
