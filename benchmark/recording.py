@@ -50,7 +50,14 @@ document ``run``): per episode ``k`` the entity tree ``episode/<k>`` on the ``st
 ``items`` and ``agent`` (points, class ids of the same context), ``trail`` (line strips of the
 path so far, broken at recalls), ``scalars/{subgoal,inventory,reward,return}``, ``events``
 (text log of reveals and recalls) and ``info`` (a document: meta, hidden values, record). The
-default blueprint shows the first episodes as tabs.
+default blueprint shows the first episodes as tabs. Each entity of an episode is one
+``send_columns`` call (one chunk).
+
+Cost
+----
+Recording is about 2-2.5 ms of CPU per episode (half MCAP, half RRD) on the 2-core CI machine;
+``python scripts/bench_recording.py`` measures it against scoring and against a bare in-process
+play.
 """
 
 from __future__ import annotations
@@ -217,6 +224,11 @@ def _dumps(x: Any) -> str:
     return json.dumps(x, separators=(",", ":"))
 
 
+def _json_lines(doc: dict[str, Any]) -> str:
+    """A JSON object with one member per line (members compact: json's C encoder, no indent)."""
+    return "{\n" + ",\n".join(f"  {_dumps(k)}: {_dumps(v)}" for k, v in doc.items()) + "\n}"
+
+
 def _num(x: Any) -> str:
     """A float as JSON, exactly (``repr``); non-finite values as ``json`` writes them."""
     x = float(x)
@@ -233,35 +245,63 @@ def _array_json(v: np.ndarray) -> str:
 _DTYPE = operator.attrgetter("dtype")
 
 
-def observations_json(obs: list[dict[str, np.ndarray]]) -> list[str]:
+def observations_json(
+    obs: list[dict[str, np.ndarray]], cache: dict[tuple[Any, ...], str] | None = None
+) -> list[str]:
     """Each observation as a JSON object of nested lists (the ``observation`` of a step).
 
-    Most arrays are equal from one step to the next: each key's arrays are compared with the
-    previous step's, bitwise and all at once, and each new content is encoded once.
+    Most arrays are equal from one step to the next: the steps' bytes are compared with the
+    previous step's all at once, key by key and bitwise, and each new content is encoded once.
+    ``cache`` (kept by the caller from episode to episode) holds the text of arrays that did not
+    change within an episode (the walls, the goal...), which are often the same in the next.
     """
     if not obs:
         return []
-    keys = list(obs[0])
-    if any(list(o) != keys for o in obs):
+    first = obs[0]
+    keys = list(first)
+    dtypes = list(map(_DTYPE, first.values()))
+    if any(d.hasobject for d in dtypes) or not all(
+        list(o) == keys and list(map(_DTYPE, o.values())) == dtypes for o in obs
+    ):
         return [_observation_json(o) for o in obs]
-    columns = []
     m = len(obs)
-    for k in keys:
-        arrays = list(map(operator.itemgetter(k), obs))
-        dtype, shape = arrays[0].dtype, arrays[0].shape
-        data = b"".join(map(np.ndarray.tobytes, arrays))
-        # (A shape that changes but keeps the size reads back the same: to the episode's spec.)
-        if len(data) != m * arrays[0].nbytes or not all(map(dtype.__eq__, map(_DTYPE, arrays))):
-            return [_observation_json(o) for o in obs]
-        raw = np.frombuffer(data, np.uint8).reshape(m, -1)
-        new = np.ones(m, bool)  # bitwise: -0.0 and NaNs are told apart exactly
-        new[1:] = (raw[1:] != raw[:-1]).any(axis=1) if raw.shape[1] else False
-        rows = np.frombuffer(data, dtype).reshape(m, *shape)[new]
-        if dtype.kind in "iu" or (dtype.kind == "f" and np.isfinite(rows).all()):
-            texts = [f'"{k}":{t}' for t in map(str, rows.tolist())]  # str of lists is JSON
+    sizes = [a.nbytes for a in first.values()]
+    data = b"".join([b"".join([a.tobytes() for a in o.values()]) for o in obs])
+    if len(data) != m * sum(sizes):  # shapes change within the episode
+        return [_observation_json(o) for o in obs]
+    raw = np.frombuffer(data, np.uint8).reshape(m, -1)
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    new = np.zeros((m, len(keys)), bool)
+    new[0] = True
+    sized = [j for j, n in enumerate(sizes) if n]
+    if m > 1 and sized:
+        differs = raw[1:] != raw[:-1]
+        new[1:, sized] = np.logical_or.reduceat(differs, starts[sized], axis=1)
+    runs = (np.cumsum(new, axis=0) - 1).T.tolist()
+    columns = []
+    for j, k in enumerate(keys):
+        rows = np.flatnonzero(new[:, j])
+        if len(rows) == 1:
+            a = first[k]
+            key = (k, a.dtype.str, a.shape, data[starts[j] : ends[j]])
+            text = None if cache is None else cache.get(key)
+            if text is None:
+                text = f'"{k}":{_array_json(a)}'
+                if cache is not None:
+                    if len(cache) > 4096:
+                        cache.clear()
+                    cache[key] = text
+            texts = [text]
         else:
-            texts = [f'"{k}":{_array_json(r)}' for r in rows]
-        columns.append(list(map(texts.__getitem__, (np.cumsum(new) - 1).tolist())))
+            shape = first[k].shape
+            values = raw[rows, starts[j] : ends[j]].copy().view(dtypes[j])
+            values = values.reshape(len(rows), *shape)
+            if dtypes[j].kind in "iu" or (dtypes[j].kind == "f" and np.isfinite(values).all()):
+                texts = [f'"{k}":{t}' for t in map(str, values.tolist())]  # str(list) is JSON
+            else:
+                texts = [f'"{k}":{_array_json(v)}' for v in values]
+        columns.append(list(map(texts.__getitem__, runs[j])))
     return ["{" + ",".join(parts) + "}" for parts in zip(*columns, strict=True)]
 
 
@@ -370,6 +410,7 @@ class _McapWriter:
         self._layout, self._cell = layout, cell
         board = layout.board
         self._frames = np.empty((0, board.rows * cell, board.cols * cell, 3), np.uint8)
+        self._texts: dict[tuple[Any, ...], str] = {}  # observations_json's cache
         # foxglove-sdk's (Rust) writer holds every channel: our JSON ones and its well-known
         # ones. Chunks are finished by flush() at each episode end; the size bounds long ones.
         self._ctx = foxglove.Context()
@@ -437,7 +478,7 @@ class _McapWriter:
         self._put(TOPIC_EPISODE, t0, _dumps(head).encode())
         self._log(t0, f"episode {index} start: {_dumps(ep.meta)}")
 
-        obs_text = observations_json(obs)
+        obs_text = observations_json(obs, self._texts)
 
         self._put(
             TOPIC_HIDDEN,
@@ -631,6 +672,7 @@ class _RrdWriter:
         self._strips = _fields(rr.LineStrips2D.columns(strips=[[[0.0, 0.0], [1.0, 1.0]]]), True)
         self._scalars = _fields(rr.Scalars.columns(scalars=[0.0]), True)
         self._textlog = _fields(rr.TextLog.columns(text=["x"], level=["INFO"]), True)
+        self._dtypes: dict[Any, np.dtype] = {}  # arrow type -> numpy dtype of _array's fast path
         self._episodes = 0
 
     def _column(self, fields: dict[str, Any], name: str, values: Any, offsets: np.ndarray) -> Any:
@@ -639,7 +681,10 @@ class _RrdWriter:
     def _array(self, fields: dict[str, Any], name: str, values: Any) -> Any:
         vt = fields[name][1]
         if isinstance(values, np.ndarray):  # numpy of the exact dtype: pyarrow's fast path
-            return self._pa.array(values.astype(vt.to_pandas_dtype(), copy=False))
+            dtype = self._dtypes.get(vt)
+            if dtype is None:
+                dtype = self._dtypes[vt] = np.dtype(vt.to_pandas_dtype())
+            return self._pa.array(values.astype(dtype, copy=False))
         return self._pa.array(values, type=vt)
 
     def _vec2(self, fields: dict[str, Any], name: str, xy: np.ndarray) -> Any:
@@ -681,14 +726,8 @@ class _RrdWriter:
                 ],
             )
         )
-        text = (
-            "```json\n"
-            + json.dumps(
-                {"meta": ep.meta, "hidden_values": list(ep.hidden_values), "record": ep.record()},
-                indent=2,
-            )
-            + "\n```"
-        )
+        info = {"meta": ep.meta, "hidden_values": list(ep.hidden_values), "record": ep.record()}
+        text = "```json\n" + _json_lines(info) + "\n```"
         f = self._doc
         out.append(
             (
