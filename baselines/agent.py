@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.features import cells, upper_features, upper_mask
+from baselines.features import cells, upper_dim, upper_features, upper_mask
 from baselines.methods import Method
 from baselines.networks import LowerQ, UpperQ, masked
 from benchmark.constants import SUBGOAL_NONE, SUBGOAL_RECALL
@@ -30,8 +30,8 @@ class Decision:
     """What the upper policy saw and did this step, for every slot."""
 
     need: np.ndarray  # (B,) bool: the slot chose a new subgoal this step
-    features: np.ndarray  # (B, F) float32 upper features
-    mask: np.ndarray  # (B, N + 1) bool: open upper choices
+    features: np.ndarray  # (B, F) float32 upper features (rows where ``need``; zeros elsewhere)
+    mask: np.ndarray  # (B, N + 1) bool: open upper choices (rows where ``need``)
     choice: np.ndarray  # (B,) int64: current upper choice (N: the extra one)
     goal_cell: np.ndarray  # (B,) int64: the lower policy's goal cell
     lower: np.ndarray  # (B,) bool: the action came from the lower policy
@@ -78,8 +78,6 @@ class Controller:
         """(actions, reported subgoals, decision) for a batch of observations."""
         n = self.items
         cols = self.layout.board.cols
-        feats = upper_features(self.layout, obs)
-        mask = upper_mask(obs, self.method.upper_extra)
         pos, start = cells(obs["position"], cols), cells(obs["start"], cols)
         item_cell = cells(obs["item_positions"], cols)
         rows = np.arange(len(pos))
@@ -87,7 +85,13 @@ class Controller:
         on_item = (c >= 0) & (c < n)
         gone = on_item & (obs["items_present"][rows, np.clip(c, 0, n - 1)] == 0)
         need = (c < 0) | (self.age >= self.period) | gone | ((c == n) & (pos == start))
+        # The upper policy's inputs are built only for the slots that decide now.
+        feats = np.zeros((len(pos), upper_dim(self.layout)), np.float32)
+        mask = np.zeros((len(pos), n + 1), bool)
         if need.any():
+            sub = {k: v[need] for k, v in obs.items()}
+            feats[need] = upper_features(self.layout, sub)
+            mask[need] = upper_mask(sub, self.method.upper_extra)
             with torch.no_grad():
                 q = masked(self.upper(torch.from_numpy(feats[need])), torch.from_numpy(mask[need]))
             c[need] = explore(q.argmax(1).numpy(), mask[need], eps, rng)
