@@ -52,7 +52,13 @@ class RL2Config:
     """Seeds torch, sampling and the training maps."""
     out: Path | None = None
     """Checkpoint folder (default: checkpoints/<layout>/rl2/seed<S>)."""
-    iterations: int = 300
+    bc_steps: int = 300
+    """Behavioural-cloning steps on the greedy expert's episodes before PPO (0: pure RL²)."""
+    bc_episodes: int = 16
+    """Expert episodes per behavioural-cloning step (whole sequences)."""
+    dataset_episodes: int = 1000
+    """Episodes of the greedy expert dataset used for behavioural cloning."""
+    iterations: int = 100
     """PPO iterations; each plays ``envs`` x ``rollout`` steps."""
     envs: int = 64
     """Training maps stepped at once through the batched core."""
@@ -106,8 +112,12 @@ class RL2Config:
         ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")
-        if self.iterations < 0 or self.seed < 0:
-            raise ConfigError("iterations and seed must be non-negative")
+        for name in ("iterations", "seed", "bc_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}: must be non-negative, got {getattr(self, name)}")
+        for name in ("bc_episodes", "dataset_episodes"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")
         if self.envs % self.minibatches:
             raise ConfigError(
                 f"minibatches: must divide envs ({self.envs}), got {self.minibatches}"
@@ -166,6 +176,8 @@ class RL2Net(nn.Module):
         self.gru = nn.GRUCell(hidden, hidden)
         self.pi = nn.Linear(hidden, 5)
         self.v = nn.Linear(hidden, 1)
+        with torch.no_grad():  # start by recalling rarely (e^-2 / 4 of a move's odds)
+            self.pi.bias[4] = -2.0
 
     def forward(
         self,
@@ -268,6 +280,7 @@ class RL2Trainer:
         b = cfg.envs
         self.state: State = init_state(self.layout, training_maps(self.layout, self.rng, b))
         self.actor = RL2Actor(self.layout, self.net, b)
+        self.finished = self.succeeded = 0  # training episodes since the last evaluation
         self.validation = Validation(self.layout, cfg.eval_maps)
 
     def _collect(self) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
@@ -296,6 +309,8 @@ class RL2Trainer:
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             ended = np.flatnonzero(done)
+            self.finished += len(ended)
+            self.succeeded += int(out["terminated"].sum())
             if len(ended):
                 reset_slots(state, ended, training_maps(self.layout, self.rng, len(ended)))
                 actor.reset(ended)
@@ -316,6 +331,65 @@ class RL2Trainer:
         data["adv"] = adv
         data["ret"] = adv + data["value"]
         return data, h0
+
+    def _load_expert(self) -> None:
+        """The greedy expert's episodes as padded (T, E) sequences of the actor's inputs."""
+        from baselines.transitions import load_expert
+
+        cfg = self.cfg
+        ds = load_expert(self.layout, "greedy", cfg.dataset_episodes, self.progress)
+        cols = ds.step_arrays()
+        rows = int(np.searchsorted(cols["episode_id"], cfg.dataset_episodes))
+        obs = {k: v[:rows] for k, v in cols["observation"].items()}
+        ep = cols["episode_id"][:rows]
+        first = np.ones(rows, bool)
+        first[1:] = ep[1:] != ep[:-1]
+        prev = np.roll(np.arange(rows), 1)
+        inventory = obs["inventory"][:, 0]
+        goal = max(float(self.layout.goal_score), 1.0)
+        flat = {
+            "x": step_features(self.layout, obs),
+            "pos": cells(obs["position"], self.layout.board.cols),
+            "prev_action": np.where(first, 0, cols["action"][:rows][prev]).astype(np.int64),
+            "signal": np.where(first, 0.0, (inventory - inventory[prev]) / goal).astype(np.float32),
+            "first": first.astype(np.float32),
+            "action": cols["action"][:rows].astype(np.int64),
+        }
+        # Discounted, scaled returns-to-go: the value head's warm-start target.
+        reward = cols["reward"][:rows] * cfg.reward_scale
+        ret = np.zeros(rows, np.float32)
+        acc = 0.0
+        for t in range(rows - 1, -1, -1):
+            last = t == rows - 1 or first[t + 1]
+            acc = reward[t] + (0.0 if last else cfg.gamma * acc)
+            ret[t] = acc
+        flat["ret"] = ret
+        starts = np.flatnonzero(first)
+        lengths = np.diff(np.append(starts, rows))
+        width = int(lengths.max())
+        index = starts[:, None] + np.minimum(np.arange(width)[None, :], lengths[:, None] - 1)
+        self.bc = {k: torch.from_numpy(v[index.T]) for k, v in flat.items()}  # (T, E, ...)
+        self.bc["valid"] = torch.from_numpy(np.arange(width)[:, None] < lengths[None, :])
+
+    def _bc_step(self) -> float:
+        e = self.bc["valid"].shape[1]
+        idx = torch.from_numpy(self.rng.choice(e, size=min(self.cfg.bc_episodes, e), replace=False))
+        h = torch.zeros(len(idx), self.cfg.hidden)
+        valid = self.bc["valid"][:, idx]
+        steps = int(valid.any(1).sum())
+        ce, vl = [], []
+        for t in range(steps):
+            logits, value, h = self.net(*(self.bc[k][t, idx] for k in INPUTS), h)
+            m = valid[t].float()
+            ce.append(F.cross_entropy(logits, self.bc["action"][t, idx], reduction="none") * m)
+            vl.append(((value - self.bc["ret"][t, idx]) ** 2) * m)
+        n = valid.float().sum()
+        loss = torch.stack(ce).sum() / n + self.cfg.value * torch.stack(vl).sum() / n
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.net.parameters(), 0.5)
+        self.opt.step()
+        return float(loss.detach())
 
     def _update(self, data: dict[str, torch.Tensor], h0: torch.Tensor) -> float:
         cfg = self.cfg
@@ -367,6 +441,8 @@ class RL2Trainer:
         return {
             "config": self.cfg.to_dict(),
             "it": self.it,
+            "finished": self.finished,
+            "succeeded": self.succeeded,
             "elapsed": self.elapsed,
             "curves": self.curves,
             "rng": self.rng.bit_generator.state,
@@ -386,6 +462,7 @@ class RL2Trainer:
                 f"{where}: the stopped run had a different config (field(s) {', '.join(diff)})"
             )
         self.it, self.elapsed, self.curves = d["it"], d["elapsed"], d["curves"]
+        self.finished, self.succeeded = d["finished"], d["succeeded"]
         self.net.load_state_dict(d["net"])
         self.opt.load_state_dict(d["opt"])
         checkpoints.restore_env(self.state, d["core"])
@@ -400,8 +477,8 @@ class RL2Trainer:
         last = self.curves[-1] if self.curves else {}
         training = {
             "complete": complete,
-            "iterations_done": self.it,
-            "env_steps": self.it * self.cfg.envs * self.cfg.rollout,
+            "steps_done": self.it,
+            "env_steps": max(self.it - self.cfg.bc_steps, 0) * self.cfg.envs * self.cfg.rollout,
             "seconds": round(self.elapsed, 2),
             "torch": torch.__version__,
             "validation": {k: last.get(k) for k in ("val_success", "val_return", "val_speed")},
@@ -419,7 +496,10 @@ class RL2Trainer:
             self.load_state_dict(checkpoints.load_resume(self.folder))
         elif (self.folder / checkpoints.RESUME_JSON).exists():
             raise ConfigError(f"{self.folder}: holds a stopped run; pass --resume to continue it")
-        end = cfg.iterations if stop_at is None else min(stop_at, cfg.iterations)
+        total = cfg.bc_steps + cfg.iterations
+        end = total if stop_at is None else min(stop_at, total)
+        if cfg.bc_steps and self.it < cfg.bc_steps:
+            self._load_expert()
         t0 = time.perf_counter() - self.elapsed
         cols = (
             TextColumn("{task.description}"),
@@ -429,36 +509,40 @@ class RL2Trainer:
         )
         with Progress(*cols, disable=not self.progress) as bar:
             task = bar.add_task(
-                f"RL² {cfg.layout} s{cfg.seed}", total=cfg.iterations, completed=self.it, info=""
+                f"RL² {cfg.layout} s{cfg.seed}", total=total, completed=self.it, info=""
             )
             while self.it < end:
-                data, h0 = self._collect()
-                loss = self._update(data, h0)
+                phase = "bc" if self.it < cfg.bc_steps else "online"
+                if phase == "bc":
+                    loss = self._bc_step()
+                else:
+                    data, h0 = self._collect()
+                    loss = self._update(data, h0)
                 self.it += 1
                 self.elapsed = time.perf_counter() - t0
-                if self.it % cfg.eval_every == 0 or self.it == cfg.iterations:
+                if self.it % cfg.eval_every == 0 or self.it in (cfg.bc_steps, total):
                     row = {
                         "step": self.it,
-                        "phase": "online",
-                        "loss_upper": None,
+                        "phase": phase,
                         "loss_lower": loss,
-                        "eps": None,
                         "elapsed_s": round(self.elapsed, 2),
+                        "train_success": self.succeeded / self.finished if self.finished else None,
                         **self.evaluate(),
                     }
+                    self.finished = self.succeeded = 0
                     self.curves.append(row)
                     bar.update(task, info=f"val success {row['val_success']:.2f}")
                 bar.update(task, completed=self.it)
                 over = self.elapsed > cfg.time_limit_s
-                if (self.it % cfg.checkpoint_every == 0 and self.it < cfg.iterations) or over:
+                if (self.it % cfg.checkpoint_every == 0 and self.it < total) or over:
                     self.save(complete=False)
-                if over and self.it < cfg.iterations:
+                if over and self.it < total:
                     print(
-                        f"time limit reached at iteration {self.it}: saved; --resume continues",
+                        f"time limit reached at step {self.it}: saved; --resume continues",
                         file=sys.stderr,
                     )
                     return self.folder
-        self.save(complete=self.it >= cfg.iterations)
+        self.save(complete=self.it >= total)
         return self.folder
 
 

@@ -60,6 +60,7 @@ CURVE_FIELDS = (
     "val_success",
     "val_return",
     "val_speed",
+    "train_success",
     "elapsed_s",
 )
 

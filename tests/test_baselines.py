@@ -209,15 +209,16 @@ def test_score__a_checkpoint_is_scored_through_the_isolation(tmp_path):
 
 
 def tiny_rl2(out: Path, **kw) -> RL2Config:
-    base = dict(iterations=4, envs=4, rollout=8, hidden=16, minibatches=2, epochs=2,
-                eval_every=2, eval_maps=4, checkpoint_every=2, layout="cross")  # fmt: skip
+    base = dict(iterations=4, bc_steps=3, bc_episodes=4, dataset_episodes=EPISODES, envs=4,
+                rollout=8, hidden=16, minibatches=2, epochs=2, eval_every=2, eval_maps=4,
+                checkpoint_every=2, layout="cross")  # fmt: skip
     return RL2Config(out=out, **(base | kw))
 
 
 def test_rl2__trains_resumes_exactly_and_is_scored_through_the_isolation(tmp_path):
     whole = RL2Trainer(tiny_rl2(tmp_path / "whole"), progress=False).run()
     split = RL2Trainer(tiny_rl2(tmp_path / "split"), progress=False)
-    split.run(stop_at=3)
+    split.run(stop_at=5)  # inside PPO, after behavioural cloning
     assert (
         json.loads((tmp_path / "split" / "config.json").read_text())["training"]["complete"]
         is False
