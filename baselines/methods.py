@@ -68,18 +68,20 @@ def get_method(name: str) -> Method:
     return METHODS[name]
 
 
-try:  # tyro reads the docstrings below as help; without it the marker is a no-op
-    from tyro.conf import Positional
+try:  # tyro reads the docstrings below as help; without it the markers are inert
+    import tyro
+
+    MethodArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="METHOD")]
 except ImportError:  # pragma: no cover
-    Positional = Annotated[str, "positional"]  # type: ignore[misc]
+    MethodArg = str  # type: ignore[misc]
 
 
 @dataclass
 class TrainConfig:
     """Train one of the paper's hierarchical DQN methods on one layout with one seed."""
 
-    method: Positional[str]  # type: ignore[valid-type]
-    """One of base, cql, cql-star, cql-r, cql-star-r, ip, ip-mr, rh-mr."""
+    method: MethodArg
+    """One of base, cql, cql-star, cql-r, cql-star-r, ip, ip-mr, rh-mr (RL²: train rl2 --help)."""
     layout: str = "maze"
     """maze, no_walls, cross or unbalanced_cross."""
     seed: int = 0
@@ -207,7 +209,7 @@ class TrainConfig:
             kw["out"] = Path(kw["out"])
         checks = {"int": int, "float": (int, float), "bool": bool, "str": str}
         for f in fields(cls):
-            want = checks.get(str(f.type).removeprefix("Positional[").removesuffix("]"))
+            want = checks.get("str" if f.name == "method" else str(f.type))
             v = kw.get(f.name)
             bad = want is not None and (
                 not isinstance(v, want) or (f.type != "bool" and isinstance(v, bool))
