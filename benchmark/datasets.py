@@ -72,6 +72,10 @@ EVAL_SEED_START = 1_000_000_000  # first map seed of the evaluation sets
 REFERENCE_EPISODES = 100  # episodes behind the random policy's reference score
 RANDOM_POLICY_SEED = 0
 CHUNK_EPISODES = 1_000  # most episodes per unit of work (batched together)
+# Threads of the optimal plans' search (compiled, without the GIL). One: the 2-core machine of
+# the benchmark is shared with other work, where a second thread was measured to gain nothing
+# (nor did overlapping the search or the Parquet writes with the rest on threads).
+PLAN_THREADS = 1
 FILES = ("steps.parquet", "episodes.parquet")
 CACHE_ENV = "RECALLGRID_CACHE"
 URL_ENV = "RECALLGRID_DATASETS_URL"
@@ -901,24 +905,16 @@ def _episode_tables(
     """(steps, episodes, optimal returns, reference min score) of the expert on ``seeds``, one
     chunk of work; the reference score is played on the first ``reference`` maps (0: not)."""
     maps = generate_maps(layout, seeds)
-    ref_min = None
+    plans = optimal_plans(layout, maps, PLAN_THREADS)
+    state = init_state(layout, maps)
     if expert == "optimal":
-        plans = optimal_plans(layout, maps, 2)
-        play = _play(init_state(layout, maps), plans.policy())
+        play = _play(state, plans.policy())
         optimal_returns = play.returns
-        if reference:
-            ref_min = reference_min_score(layout, reference, maps[:reference])
     else:
-        # The optimal plans (compiled, without the GIL) are searched on threads meanwhile.
-        with ThreadPoolExecutor(1) as pool:
-            planned = pool.submit(optimal_plans, layout, maps, 2)
-            state = init_state(layout, maps)
-            fresh = state.copy()
-            play = _play(state, greedy_policy)
-            if reference:
-                ref_min = reference_min_score(layout, reference, maps[:reference])
-            plans = planned.result()
+        fresh = state.copy()
+        play = _play(state, greedy_policy)
         optimal_returns = _returns(fresh, plans.policy(with_subgoals=False))
+    ref_min = reference_min_score(layout, reference, maps[:reference]) if reference else None
     steps, episodes = _tables(observation_space(layout), play, seeds, plans.lengths)
     return steps, episodes, optimal_returns, ref_min
 
@@ -1044,17 +1040,9 @@ def build(
         "steps.parquet": pa.concat_tables(step_parts).combine_chunks(),
         "episodes.parquet": pa.concat_tables(episode_parts).combine_chunks(),
     }
-    # The files are written (and their bytes hashed) on threads, Parquet and hashlib releasing
-    # the GIL, while this thread hashes the tables' contents.
-    with ThreadPoolExecutor(len(tables)) as pool:
-        written = {name: pool.submit(_write_file, t, out / name) for name, t in tables.items()}
-        contents = {name: content_checksum(t) for name, t in tables.items()}
-        if ref_min is None:
-            ref_min = reference_min_score(layout, episodes)
-        files = {name: f.result() for name, f in written.items()}
-    for name, f in files.items():  # in the order of metadata.json
-        f["content_sha256"] = contents[name]
-        f["columns"] = f.pop("columns")
+    files = {name: _write_file(t, out / name) for name, t in tables.items()}
+    if ref_min is None:  # the first chunk was too small to hold the reference maps
+        ref_min = reference_min_score(layout, episodes)
     eps = tables["episodes.parquet"]
     meta = _metadata(spec, layout, eps, np.concatenate(optimal_returns), ref_min, files)
     _write_text(json.dumps(meta, indent=2) + "\n", out / "metadata.json")
@@ -1063,13 +1051,13 @@ def build(
 
 
 def _write_file(table: pa.Table, path: Path) -> dict[str, Any]:
-    """Write one Parquet file atomically; its entry of ``metadata.json``'s ``files``, but for
-    the content checksum."""
+    """Write one Parquet file atomically; its entry of ``metadata.json``'s ``files``."""
     _write_parquet(table, path)
     return {
         "rows": table.num_rows,
         "bytes": path.stat().st_size,
         "sha256": file_sha256(path),
+        "content_sha256": content_checksum(table),
         "columns": {c: _type_name(table.schema.field(c).type) for c in table.column_names},
     }
 
