@@ -207,7 +207,12 @@ class TrainConfig:
         kw = dict(d)
         if kw.get("out") is not None:
             kw["out"] = Path(kw["out"])
-        checks = {"int": int, "float": (int, float), "bool": bool, "str": str}
+        checks: dict[str, type | tuple[type, ...]] = {
+            "int": int,
+            "float": (int, float),
+            "bool": bool,
+            "str": str,
+        }
         for f in fields(cls):
             want = checks.get("str" if f.name == "method" else str(f.type))
             v = kw.get(f.name)

@@ -93,13 +93,7 @@ class Trainer:
         self.lower = self._level(lower, cfg)
         self.rnd = RND(self.layout.board.num_cells) if cfg.rnd else None
         self.rnd_opt = torch.optim.Adam(self.rnd.parameters(), lr=cfg.lr) if self.rnd else None
-        self.controller = Controller(
-            self.layout,
-            self.method,
-            upper,
-            lower,
-            cfg.upper_period,  # type: ignore[arg-type]
-        )
+        self.controller = Controller(self.layout, self.method, upper, lower, cfg.upper_period)
         self.lower_mask = torch.tensor([True] * 4 + [self.method.lower_recall])
         self.uses_expert = self.method.bc or self.method.cql
         self.phases = [
@@ -113,7 +107,6 @@ class Trainer:
         self.losses: dict[str, list[float]] = {"upper": [], "lower": []}
         self.elapsed = 0.0
         self.state: State | None = None
-        self.updates = 0
         self.validation = Validation(self.layout, cfg.eval_maps)
 
     @staticmethod
@@ -340,13 +333,8 @@ class Trainer:
 
     def evaluate(self) -> dict[str, float]:
         """The greedy agent on the validation maps: success, mean return, speed wrt optimal."""
-        ctrl = Controller(
-            self.layout,
-            self.method,
-            self.upper.net,
-            self.lower.net,
-            self.cfg.upper_period,  # type: ignore[arg-type]
-        )
+        live = self.controller
+        ctrl = Controller(self.layout, self.method, live.upper, live.lower, self.cfg.upper_period)
         ctrl.begin(len(self.validation.maps))
 
         def policy(state: State) -> tuple[np.ndarray, np.ndarray]:
@@ -367,13 +355,8 @@ class Trainer:
         }
 
     def save(self, complete: bool) -> None:
-        checkpoints.save_checkpoint(
-            self.folder,
-            self.cfg,
-            self.upper.net,
-            self.lower.net,
-            self._training_info(complete),  # type: ignore[arg-type]
-        )
+        live, info = self.controller, self._training_info(complete)
+        checkpoints.save_checkpoint(self.folder, self.cfg, live.upper, live.lower, info)
         write_curves(
             self.folder,
             self.curves,
@@ -388,7 +371,6 @@ class Trainer:
         d: dict[str, Any] = {
             "config": self.cfg.to_dict(),
             "t": self.t,
-            "updates": self.updates,
             "elapsed": self.elapsed,
             "curves": self.curves,
             "losses": self.losses,
@@ -422,7 +404,7 @@ class Trainer:
                 f"{where}: the stopped run had a different "
                 f"config (field(s) {', '.join(diff)}); resume with the same flags"
             )
-        self.t, self.updates, self.elapsed = d["t"], d["updates"], d["elapsed"]
+        self.t, self.elapsed = d["t"], d["elapsed"]
         self.curves, self.losses = d["curves"], d["losses"]
         for name, level in (("upper", self.upper), ("lower", self.lower)):
             level.net.load_state_dict(d[name]["net"])
@@ -484,11 +466,10 @@ class Trainer:
                     self.rnd_opt.zero_grad(set_to_none=True)
                     rnd_loss.backward()
                     self.rnd_opt.step()
-                self.updates += 1
-                if self.updates % self.cfg.target_every == 0:
+                self.t += 1
+                if self.t % self.cfg.target_every == 0:
                     for level in (self.upper, self.lower):
                         level.target.load_state_dict(level.net.state_dict())
-                self.t += 1
                 self.elapsed = time.perf_counter() - t0
                 if self.t % self.cfg.eval_every == 0 or self.t == self.total:
                     row = {
