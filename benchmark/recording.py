@@ -55,9 +55,8 @@ default blueprint shows the first episodes as tabs. Each entity of an episode is
 
 Cost
 ----
-Recording is about 2-2.5 ms of CPU per episode (half MCAP, half RRD) on the 2-core CI machine;
-``python scripts/bench_recording.py`` measures it against scoring and against a bare in-process
-play.
+About 2.5 ms of CPU per greedy episode on the 2-core CI machine (MCAP ~1.1, RRD ~1.4), on the
+scorer's process, while the workers play; ``python scripts/bench_recording.py`` measures it.
 """
 
 from __future__ import annotations
@@ -65,7 +64,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import operator
 import os
 import platform
 from collections.abc import Callable
@@ -242,71 +240,34 @@ def _array_json(v: np.ndarray) -> str:
     return _dumps(np.asarray(v).tolist())
 
 
-_DTYPE = operator.attrgetter("dtype")
-
-
 def observations_json(
     obs: list[dict[str, np.ndarray]], cache: dict[tuple[Any, ...], str] | None = None
 ) -> list[str]:
     """Each observation as a JSON object of nested lists (the ``observation`` of a step).
 
-    Most arrays are equal from one step to the next: the steps' bytes are compared with the
-    previous step's all at once, key by key and bitwise, and each new content is encoded once.
-    ``cache`` (kept by the caller from episode to episode) holds the text of arrays that did not
-    change within an episode (the walls, the goal...), which are often the same in the next.
+    Most arrays are equal to the previous step's (bitwise: -0.0 and NaNs are told apart), and
+    then their text is reused. ``cache`` (kept by the caller from episode to episode) holds the
+    text of arrays seen before: the walls, the goal and the like are the same in many episodes.
     """
-    if not obs:
-        return []
-    first = obs[0]
-    keys = list(first)
-    dtypes = list(map(_DTYPE, first.values()))
-    if any(d.hasobject for d in dtypes) or not all(
-        list(o) == keys and list(map(_DTYPE, o.values())) == dtypes for o in obs
-    ):
-        return [_observation_json(o) for o in obs]
-    m = len(obs)
-    sizes = [a.nbytes for a in first.values()]
-    data = b"".join([b"".join([a.tobytes() for a in o.values()]) for o in obs])
-    if len(data) != m * sum(sizes):  # shapes change within the episode
-        return [_observation_json(o) for o in obs]
-    raw = np.frombuffer(data, np.uint8).reshape(m, -1)
-    ends = np.cumsum(sizes)
-    starts = ends - sizes
-    new = np.zeros((m, len(keys)), bool)
-    new[0] = True
-    sized = [j for j, n in enumerate(sizes) if n]
-    if m > 1 and sized:
-        differs = raw[1:] != raw[:-1]
-        new[1:, sized] = np.logical_or.reduceat(differs, starts[sized], axis=1)
-    runs = (np.cumsum(new, axis=0) - 1).T.tolist()
-    columns = []
-    for j, k in enumerate(keys):
-        rows = np.flatnonzero(new[:, j])
-        if len(rows) == 1:
-            a = first[k]
-            key = (k, a.dtype.str, a.shape, data[starts[j] : ends[j]])
-            text = None if cache is None else cache.get(key)
-            if text is None:
-                text = f'"{k}":{_array_json(a)}'
-                if cache is not None:
-                    if len(cache) > 4096:
-                        cache.clear()
-                    cache[key] = text
-            texts = [text]
-        else:
-            shape = first[k].shape
-            values = raw[rows, starts[j] : ends[j]].copy().view(dtypes[j])
-            values = values.reshape(len(rows), *shape)
-            if dtypes[j].kind in "iu" or (dtypes[j].kind == "f" and np.isfinite(values).all()):
-                texts = [f'"{k}":{t}' for t in map(str, values.tolist())]  # str(list) is JSON
-            else:
-                texts = [f'"{k}":{_array_json(v)}' for v in values]
-        columns.append(list(map(texts.__getitem__, runs[j])))
-    return ["{" + ",".join(parts) + "}" for parts in zip(*columns, strict=True)]
-
-
-def _observation_json(o: dict[str, np.ndarray]) -> str:
-    return "{" + ",".join(f'"{k}":{_array_json(v)}' for k, v in o.items()) + "}"
+    cache = {} if cache is None else cache
+    if len(cache) > 4096:
+        cache.clear()
+    last: dict[str, tuple[bytes, np.dtype, tuple[int, ...], str]] = {}
+    out = []
+    for o in obs:
+        parts = []
+        for k, v in o.items():
+            b = v.tobytes()
+            p = last.get(k)
+            if p is None or p[0] != b or p[1] != v.dtype or p[2] != v.shape:
+                key = (k, v.dtype.str, v.shape, b)
+                text = cache.get(key)
+                if text is None:
+                    text = cache[key] = f'"{k}":{_array_json(v)}'
+                last[k] = p = (b, v.dtype, v.shape, text)
+            parts.append(p[3])
+        out.append("{" + ",".join(parts) + "}")
+    return out
 
 
 def agent_cells(ep: EpisodeLog) -> np.ndarray:

@@ -10,7 +10,8 @@ Two measures, each the best of ``--repeats`` timings:
 - in process (a stricter one): the greedy expert played in this process into ``EpisodeLog``s, as
   the scorer's workers log them, against the same play with each episode recorded as it ends
   (one ``RunRecorder`` per layout). Its wall and CPU times (CPU: this process and its threads,
-  rerun's and foxglove's writers included) and the recording's cost per episode.
+  rerun's and foxglove's writers included), the recording's cost per episode, and the CPU time
+  of recording the played episodes alone, MCAP and RRD apart.
 
 Each prints the ratio of recording to not recording (target: at most 2).
 """
@@ -93,6 +94,26 @@ def in_process(layouts: list[str], episodes: int, repeats: int, rrd: bool) -> No
                         rec.add_episode(play(env, pol, m, i))
             rec_s.append((time.perf_counter() - w, cpu() - c))
             size = sum(f.stat().st_size for f in Path(tmp).iterdir())
+    # The recording alone, of the episodes played above, each file on its own (CPU: the most
+    # stable figure on a shared machine).
+    alone: dict[str, float] = {}
+    for _ in range(repeats):
+        for kind in ("mcap", "rrd") if rrd else ("mcap",):
+            with tempfile.TemporaryDirectory() as tmp:
+                c, k = cpu(), 0
+                for layout, maps, _, _ in runs:
+                    with RunRecorder(
+                        Path(tmp),
+                        "alone",
+                        {},
+                        mcap=kind == "mcap",
+                        rrd=kind == "rrd",
+                        layout=layout,
+                    ) as rec:
+                        for ep in logs[k : k + len(maps)]:
+                            rec.add_episode(ep)
+                    k += len(maps)
+                alone[kind] = min(alone.get(kind, float("inf")), cpu() - c)
     steps = sum(len(e.actions) for e in logs)
     (pw, pc), (rw, rc) = min(play_s), min(rec_s)
     print(f"in process: {len(logs)} greedy episodes ({', '.join(layouts)}), {steps} steps")
@@ -103,6 +124,11 @@ def in_process(layouts: list[str], episodes: int, repeats: int, rrd: bool) -> No
         f"{(rc - pc) / len(logs) * 1e3:.2f} ms CPU per episode"
     )
     print(f"  ratio:         {rw / pw:.2f}x wall, {rc / pc:.2f}x CPU")
+    print(
+        "  recording alone: "
+        + ", ".join(f"{k} {v / len(logs) * 1e3:.2f} ms" for k, v in alone.items())
+        + " CPU per episode"
+    )
 
 
 def scorer(layout: str, workers: int, repeats: int) -> None:

@@ -27,7 +27,7 @@ from benchmark.recording import (
     TOPIC_LOG,
     TOPIC_STEP,
     RunRecorder,
-    _observation_json,
+    _array_json,
     agent_cells,
     board_frames,
     decoder_factories,
@@ -319,6 +319,11 @@ def test_rrd__holds_every_view_of_every_episode(run, episodes):
 
     assert RrdReader(run / "run.rrd").blueprints()  # and a blueprint that lays out the views
     assert (("/", "AnnotationContext:context")) in rows
+
+
+def _observation_json(o):
+    """The plain encoding: every array of the observation, one by one."""
+    return "{" + ",".join(f'"{k}":{_array_json(v)}' for k, v in o.items()) + "}"
 
 
 def test_observations_json__equals_encoding_each_observation(episodes):
