@@ -40,21 +40,19 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from gymnasium import spaces
 
-from benchmark.constants import MAX_ITEMS, NUM_ACTIONS, NUM_TYPES, SUBGOAL_NONE, VALUE_LIMIT
+from benchmark.constants import NUM_ACTIONS, NUM_TYPES, SUBGOAL_NONE, VALUE_LIMIT
 from benchmark.executor import get_executor
-from benchmark.experts import greedy_choice, optimal_plan
+from benchmark.experts import greedy_choice, optimal_plan, optimal_plans
 from benchmark.generator import MAX_ATTEMPTS, Map, generate_map
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
 from benchmark.observation import OBS_KEYS, observation_space, observe
@@ -578,194 +576,6 @@ def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map
 
 
 @dataclass
-class Plans:
-    """The optimal plans of a batch of maps, padded: plan ``b`` is ``actions[b, :lengths[b]]``."""
-
-    actions: np.ndarray  # (B, W) int64, 0 past the plan
-    picks: np.ndarray  # (B, W) int64: item picked up by each step, -1 for none
-    subgoals: np.ndarray  # (B, W) int64: as plan_subgoals(picks), SUBGOAL_NONE past the plan
-    lengths: np.ndarray  # (B,) int64
-
-    def policy(self, with_subgoals: bool = True) -> PlanPolicy:
-        return PlanPolicy.from_padded(
-            self.actions, self.lengths, self.subgoals if with_subgoals else None
-        )
-
-
-def optimal_plans(layout: Layout, maps: Sequence[Map], threads: int = 1) -> Plans:
-    """``[optimal_plan(layout, m) for m in maps]``, the same plans to the action, batched.
-
-    The solver's breadth-first search visits (cell, items collected) states in an order that
-    depends only on the start cell and the item cells, never on the values: these decide only
-    which state found first ends the search. So maps are grouped by (start, item cells) and each
-    group is searched once, as deep as its last map needs, every map taking the first state found
-    that reaches its goal, which is the state where :func:`benchmark.solver.solve` would stop.
-    With ``threads`` > 1 the groups are shared out between threads (the search runs without
-    the GIL).
-    """
-    board = layout.board
-    n = board.num_items
-    if n > MAX_ITEMS:
-        raise ValueError(f"the solver handles at most {MAX_ITEMS} items, got {n}")
-    if not maps:
-        empty = np.zeros((0, layout.horizon + 1), np.int64)
-        return Plans(empty, empty.copy(), empty.copy(), np.zeros(0, np.int64))
-    starts = np.array([m.start_cell for m in maps], np.int64)
-    cells = np.array([m.item_cells for m in maps], np.int64).reshape(len(maps), n)
-    keys, group = np.unique(np.column_stack([starts, cells]), axis=0, return_inverse=True)
-    group = group.reshape(-1)
-    order = np.argsort(group, kind="stable")
-    bounds = np.searchsorted(group[order], np.arange(len(keys) + 1))
-    cell_item = np.full((len(keys), board.num_cells), -1, np.int64)
-    for g, key in enumerate(keys):
-        cell_item[g, key[1:]] = np.arange(n)
-    values = np.array([m.item_values() for m in maps], np.float64).reshape(len(maps), n)
-    width = layout.horizon + 1
-    out = Plans(
-        actions=np.zeros((len(maps), width), np.int64),
-        picks=np.full((len(maps), width), -1, np.int64),
-        subgoals=np.full((len(maps), width), SUBGOAL_NONE, np.int64),
-        lengths=np.full(len(maps), -1, np.int64),
-    )
-    group_start = keys[:, 0].copy()
-
-    def search(groups: np.ndarray) -> None:
-        # Each call has its own search buffers and writes only the rows of its own maps.
-        sub_bounds = np.concatenate([[0], np.cumsum(bounds[groups + 1] - bounds[groups])])
-        members = np.concatenate([order[bounds[g] : bounds[g + 1]] for g in groups])
-        _plans_kernel(
-            board.move,
-            cell_item[groups],
-            group_start[groups],
-            values,
-            float(layout.goal_score),
-            members,
-            sub_bounds,
-            int(layout.horizon),
-            out.actions,
-            out.picks,
-            out.subgoals,
-            out.lengths,
-        )
-
-    shares = [np.arange(i, len(keys), threads) for i in range(min(threads, len(keys)))]
-    if len(shares) == 1:
-        search(shares[0])
-    else:
-        with ThreadPoolExecutor(len(shares)) as pool:
-            list(pool.map(search, shares))
-    if (out.lengths < 0).any():
-        seed = maps[int(np.argmax(out.lengths < 0))].seed
-        raise ValueError(f"map seed {seed} of {layout.name!r}: the goal is unreachable")
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _plans_kernel(
-    move, cell_item, group_start, values, goal, order, bounds, max_steps, actions, picks, subg, lens
-):
-    shift = 0  # state s = mask << shift | cell: no division to take it apart
-    while (1 << shift) < move.shape[0]:
-        shift += 1
-    cell_mask = (1 << shift) - 1
-    n_masks = 1 << values.shape[1]
-    # parent[s] = previous state << 3 | action; -1: not reached yet, -2: the source.
-    parent = np.full(n_masks << shift, -1, np.int32)
-    queue = np.empty(n_masks << shift, np.int32)
-    picked_mask = np.zeros(n_masks, np.bool_)  # a pickup already reached this item set
-    for g in range(len(bounds) - 1):
-        members = order[bounds[g] : bounds[g + 1]]
-        k = len(members)
-        ci = cell_item[g]
-        cell_bit = np.zeros(len(ci), np.int64)  # 1 << item index at each item's cell
-        for c in range(len(ci)):
-            if ci[c] >= 0:
-                cell_bit[c] = 1 << ci[c]
-        start = group_start[g]
-        mask_sum = np.zeros((k, n_masks))
-        for j in range(k):
-            v = values[members[j]]
-            for m in range(1, n_masks):
-                low = m & -m
-                i = 0
-                while (1 << i) != low:
-                    i += 1
-                mask_sum[j, m] = mask_sum[j, m ^ low] + v[i]
-        found = np.full(k, -1, np.int64)
-        pending = 0
-        for j in range(k):
-            if mask_sum[j, 0] >= goal:
-                lens[members[j]] = 0
-            else:
-                pending += 1
-        src = start  # mask 0
-        parent[src] = -2
-        queue[0] = src
-        head, tail, level_end, depth = 0, 1, 1, 0
-        while head < tail and pending > 0:
-            if head == level_end:
-                depth += 1
-                level_end = tail
-            if depth >= max_steps:
-                break
-            s = queue[head]
-            head += 1
-            mask = s >> shift
-            cell = s & cell_mask
-            # Moves only: a recall leads to (start, nothing collected), the source itself.
-            for a in range(4):
-                c2 = move[cell, a]
-                new_bit = cell_bit[c2] & ~mask  # the item picked up there, if any
-                m2 = mask | new_bit
-                s2 = (m2 << shift) | c2
-                if parent[s2] != -1:
-                    continue
-                parent[s2] = (s << 3) | a
-                queue[tail] = s2
-                tail += 1
-                if new_bit != 0 and not picked_mask[m2]:
-                    # The first pickup of this item set: later ones cannot end any search first.
-                    picked_mask[m2] = True
-                    for j in range(k):
-                        if found[j] < 0 and lens[members[j]] < 0 and mask_sum[j, m2] >= goal:
-                            found[j] = s2
-                            pending -= 1
-        for j in range(k):
-            if found[j] < 0:
-                continue
-            b = members[j]
-            length = 0
-            s = found[j]
-            while parent[s] != -2:
-                length += 1
-                s = parent[s] >> 3
-            s = found[j]
-            for q in range(length - 1, -1, -1):
-                actions[b, q] = parent[s] & 7
-                s = parent[s] >> 3
-            lens[b] = length
-            pos, mask = start, 0  # replay for the pickups, as benchmark.solver._replay_picks
-            for q in range(length):
-                a = actions[b, q]
-                if a == 4:
-                    pos, mask = start, 0
-                    continue
-                pos = move[pos, a]
-                i = ci[pos]
-                if i >= 0 and ((mask >> i) & 1) == 0:
-                    mask |= 1 << i
-                    picks[b, q] = i
-            nxt = -2  # SUBGOAL_NONE
-            for q in range(length - 1, -1, -1):
-                if picks[b, q] >= 0:
-                    nxt = picks[b, q]
-                subg[b, q] = nxt
-        for q in range(tail):
-            parent[queue[q]] = -1
-        picked_mask[:] = False
-
-
-@dataclass
 class _Play:
     """Every step of a batch of episodes, flat in (episode, step) order, as ``Rollout`` has it,
     with the observation split into ``STEP_KEYS`` per step and ``EPISODE_KEYS`` per episode."""
@@ -908,12 +718,12 @@ def _episode_tables(
     plans = optimal_plans(layout, maps, PLAN_THREADS)
     state = init_state(layout, maps)
     if expert == "optimal":
-        play = _play(state, plans.policy())
+        play = _play(state, PlanPolicy.from_padded(plans.actions, plans.lengths, plans.subgoals))
         optimal_returns = play.returns
     else:
         fresh = state.copy()
         play = _play(state, greedy_policy)
-        optimal_returns = _returns(fresh, plans.policy(with_subgoals=False))
+        optimal_returns = _returns(fresh, PlanPolicy.from_padded(plans.actions, plans.lengths))
     ref_min = reference_min_score(layout, reference, maps[:reference]) if reference else None
     steps, episodes = _tables(observation_space(layout), play, seeds, plans.lengths)
     return steps, episodes, optimal_returns, ref_min

@@ -149,3 +149,117 @@ def _bfs(move, cell_item, item_values, goal, src_cell, src_mask, start, allow_re
         out[k] = parent[s] % 8
         s = parent[s] // 8
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def solve_groups_from_start(
+    move, cell_item, group_start, values, goal, order, bounds, max_steps, actions, picks, subg, lens
+):
+    """Shortest plans from the start, nothing collected, for groups of maps sharing a start and
+    item cells (:func:`benchmark.experts.optimal_plans` sets it up).
+
+    The search from (start, nothing collected) visits states in an order fixed by the start and
+    the item cells, never by the values, and a recall leads back to that very source, so only
+    moves are searched: each group is searched once, every map taking the first state found
+    that reaches its goal (the state where :func:`solve` stops). Writes ``actions``, ``picks``,
+    ``subg`` (the next pick at each step) and ``lens`` of each map's row.
+    """
+    shift = 0  # state s = mask << shift | cell: no division to take it apart
+    while (1 << shift) < move.shape[0]:
+        shift += 1
+    cell_mask = (1 << shift) - 1
+    n_masks = 1 << values.shape[1]
+    # parent[s] = previous state << 3 | action; -1: not reached yet, -2: the source.
+    parent = np.full(n_masks << shift, -1, np.int32)
+    queue = np.empty(n_masks << shift, np.int32)
+    picked_mask = np.zeros(n_masks, np.bool_)  # a pickup already reached this item set
+    for g in range(len(bounds) - 1):
+        members = order[bounds[g] : bounds[g + 1]]
+        k = len(members)
+        ci = cell_item[g]
+        cell_bit = np.zeros(len(ci), np.int64)  # 1 << item index at each item's cell
+        for c in range(len(ci)):
+            if ci[c] >= 0:
+                cell_bit[c] = 1 << ci[c]
+        start = group_start[g]
+        mask_sum = np.zeros((k, n_masks))
+        for j in range(k):
+            v = values[members[j]]
+            for m in range(1, n_masks):
+                low = m & -m
+                i = 0
+                while (1 << i) != low:
+                    i += 1
+                mask_sum[j, m] = mask_sum[j, m ^ low] + v[i]
+        found = np.full(k, -1, np.int64)
+        pending = 0
+        for j in range(k):
+            if mask_sum[j, 0] >= goal:
+                lens[members[j]] = 0
+            else:
+                pending += 1
+        src = start  # mask 0
+        parent[src] = -2
+        queue[0] = src
+        head, tail, level_end, depth = 0, 1, 1, 0
+        while head < tail and pending > 0:
+            if head == level_end:
+                depth += 1
+                level_end = tail
+            if depth >= max_steps:
+                break
+            s = queue[head]
+            head += 1
+            mask = s >> shift
+            cell = s & cell_mask
+            # Moves only: a recall leads to (start, nothing collected), the source itself.
+            for a in range(4):
+                c2 = move[cell, a]
+                new_bit = cell_bit[c2] & ~mask  # the item picked up there, if any
+                m2 = mask | new_bit
+                s2 = (m2 << shift) | c2
+                if parent[s2] != -1:
+                    continue
+                parent[s2] = (s << 3) | a
+                queue[tail] = s2
+                tail += 1
+                if new_bit != 0 and not picked_mask[m2]:
+                    # The first pickup of this item set: later ones cannot end any search first.
+                    picked_mask[m2] = True
+                    for j in range(k):
+                        if found[j] < 0 and lens[members[j]] < 0 and mask_sum[j, m2] >= goal:
+                            found[j] = s2
+                            pending -= 1
+        for j in range(k):
+            if found[j] < 0:
+                continue
+            b = members[j]
+            length = 0
+            s = found[j]
+            while parent[s] != -2:
+                length += 1
+                s = parent[s] >> 3
+            s = found[j]
+            for q in range(length - 1, -1, -1):
+                actions[b, q] = parent[s] & 7
+                s = parent[s] >> 3
+            lens[b] = length
+            pos, mask = start, 0  # replay for the pickups, as benchmark.solver._replay_picks
+            for q in range(length):
+                a = actions[b, q]
+                if a == 4:
+                    pos, mask = start, 0
+                    continue
+                pos = move[pos, a]
+                i = ci[pos]
+                if i >= 0 and ((mask >> i) & 1) == 0:
+                    mask |= 1 << i
+                    picks[b, q] = i
+            nxt = -2  # SUBGOAL_NONE
+            for q in range(length - 1, -1, -1):
+                if picks[b, q] >= 0:
+                    nxt = picks[b, q]
+                subg[b, q] = nxt
+        for q in range(tail):
+            parent[queue[q]] = -1
+        picked_mask[:] = False

@@ -20,7 +20,7 @@ import pytest
 
 import benchmark  # noqa: F401 (registers the env ids)
 from benchmark import datasets as D
-from benchmark.experts import optimal_plan
+from benchmark.experts import optimal_plan, optimal_plans
 from benchmark.generator import generate_map
 from benchmark.layouts import LAYOUT_NAMES
 from benchmark.observation import observation_space
@@ -188,7 +188,7 @@ def test_generate_maps__the_maps_of_generate_map(layout_name: str) -> None:
 def test_optimal_plans__the_plans_of_optimal_plan(layout_name: str) -> None:
     layout = D._layout(layout_name)
     maps = D.generate_maps(layout, range(150))
-    plans = D.optimal_plans(layout, maps)
+    plans = optimal_plans(layout, maps)
     for b, m in enumerate(maps):
         ref = optimal_plan(layout, m)
         n = int(plans.lengths[b])
@@ -196,7 +196,7 @@ def test_optimal_plans__the_plans_of_optimal_plan(layout_name: str) -> None:
         np.testing.assert_array_equal(plans.actions[b, :n], ref.actions)
         np.testing.assert_array_equal(plans.picks[b, :n], ref.picks)
         np.testing.assert_array_equal(plans.subgoals[b, :n], D.plan_subgoals(ref.picks))
-    threaded = D.optimal_plans(layout, maps, threads=3)
+    threaded = optimal_plans(layout, maps, threads=3)
     for name in ("actions", "picks", "subgoals", "lengths"):
         np.testing.assert_array_equal(getattr(threaded, name), getattr(plans, name))
     # As a policy it plays what PlanPolicy of the plans' action lists plays.
