@@ -840,12 +840,16 @@ def build(
     (out / "metadata.json").unlink(missing_ok=True)  # written last: marks a complete dataset
     step_parts, episode_parts, optimal_returns = [], [], []
     ref_min = None
-    results = get_executor(workers if len(jobs) > 1 else 1).map(_build_chunk, jobs, desc=desc)
-    for (first, _), (steps, eps, opt, ref) in zip(chunks, results, strict=True):
-        step_parts.append(_rebase(steps, first))
-        episode_parts.append(_rebase(eps, first))
-        optimal_returns.append(opt)
-        ref_min = ref if ref is not None else ref_min
+    executor = get_executor(workers if len(jobs) > 1 else 1)
+    try:
+        results = executor.map(_build_chunk, jobs, desc=desc)
+        for (first, _), (steps, eps, opt, ref) in zip(chunks, results, strict=True):
+            step_parts.append(_rebase(steps, first))
+            episode_parts.append(_rebase(eps, first))
+            optimal_returns.append(opt)
+            ref_min = ref if ref is not None else ref_min
+    finally:
+        executor.close()
     tables = {
         "steps.parquet": pa.concat_tables(step_parts).combine_chunks(),
         "episodes.parquet": pa.concat_tables(episode_parts).combine_chunks(),

@@ -20,11 +20,17 @@ R = TypeVar("R")
 
 
 class Executor(Protocol):
-    """Runs ``fn`` over ``items``; yields the results in the order of ``items``."""
+    """Runs ``fn`` over ``items``; yields the results in the order of ``items``.
+
+    Workers may be kept from one ``map`` to the next (so that what they load once, they keep);
+    ``close()`` releases them.
+    """
 
     def map(
         self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
     ) -> Iterator[R]: ...
+
+    def close(self) -> None: ...
 
 
 def _progress(results: Iterable[R], total: int, desc: str | None) -> Iterator[R]:
@@ -44,20 +50,30 @@ class SerialExecutor:
     def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> Iterator[R]:
         return _progress(map(fn, items), len(items), desc)
 
+    def close(self) -> None:
+        pass
+
 
 class LocalExecutor:
-    """Runs items on a pool of local processes (spawned, so nothing leaks from the parent)."""
+    """Runs items on a pool of local processes (spawned, so nothing leaks from the parent).
+
+    The pool starts with the first ``map`` and serves every later one until ``close()``.
+    """
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
 
     def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> Iterator[R]:
-        def run() -> Iterator[R]:
+        if self._pool is None:
             ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
-                yield from pool.map(fn, items)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+        return _progress(self._pool.map(fn, items), len(items), desc)
 
-        return _progress(run(), len(items), desc)
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
 
 
 def get_executor(workers: int | None = None) -> Executor:

@@ -63,19 +63,26 @@ def _worker(conn: Any, spec: str, layout_source: str, memory_mb: int, blocked_di
     from benchmark.policy import has_subgoals
     from benchmark.submission import SubmissionError, load_policy
 
-    try:
-        policy = load_policy(spec, load_layout(layout_source))
-    except SubmissionError as e:
-        conn.send(("load_error", str(e)))
+    def load(layout: str) -> Any:
+        """The policy for ``layout``, reported to the scorer ("ready"), or None ("load_error")."""
+        try:
+            policy = load_policy(spec, load_layout(layout))
+        except SubmissionError as e:
+            conn.send(("load_error", str(e)))
+            return None
+        except BaseException as e:
+            conn.send(("load_error", f"submission {spec!r}: loading failed: {e!r}"))
+            return None
+        info = {
+            "subgoals": has_subgoals(policy),
+            "privileged": bool(getattr(policy, "privileged", False)),
+        }
+        conn.send(("ready", info))
+        return policy
+
+    policy = load(layout_source)
+    if policy is None:
         return
-    except BaseException as e:
-        conn.send(("load_error", f"submission {spec!r}: loading failed: {e!r}"))
-        return
-    subgoals = has_subgoals(policy)
-    reset = getattr(policy, "reset", None)
-    conn.send(
-        ("ready", {"subgoals": subgoals, "privileged": bool(getattr(policy, "privileged", False))})
-    )
     while True:
         try:
             msg = conn.recv()
@@ -84,6 +91,13 @@ def _worker(conn: Any, spec: str, layout_source: str, memory_mb: int, blocked_di
         kind = msg[0]
         if kind == "close":
             return
+        if kind == "load":  # the same submission for another layout, in this process
+            policy = load(msg[1])
+            if policy is None:
+                return
+            continue
+        subgoals = has_subgoals(policy)
+        reset = getattr(policy, "reset", None)
         try:
             if kind == "reset":
                 if callable(reset):
@@ -116,11 +130,18 @@ class PolicyProcess:
         )
         self._proc.start()
         child.close()
-        kind, payload = self._call(None, limits.load_timeout, "loading")
+        self._ready(None)
+
+    def _ready(self, msg: tuple | None) -> None:
+        kind, payload = self._call(msg, self.limits.load_timeout, "loading")
         if kind == "load_error":
             self.close()
             raise PolicyFailure("error", payload)
         self.subgoals: bool = payload["subgoals"]
+
+    def switch(self, layout_source: str) -> None:
+        """Load the same submission for another layout, in the same process (no new spawn)."""
+        self._ready(("load", layout_source))
 
     def _call(self, msg: tuple | None, timeout: float, what: str) -> tuple:
         try:

@@ -161,6 +161,15 @@ def _worker_layout(layout: str) -> tuple[EvalSet, RecallGridEnv]:
 def _worker_runner(chunk: _Chunk, evalset: EvalSet) -> Any:
     key = (chunk.policy, chunk.layout, chunk.limits)
     runner = _WORKER.get("runner")
+    old = _WORKER.get("runner_key")
+    if (
+        isinstance(runner, PolicyProcess)
+        and runner.alive
+        and old != key
+        and old[::2] == key[::2]  # the same submission and limits, another layout
+    ):
+        runner.switch(chunk.layout)
+        _WORKER["runner_key"] = key
     if runner is not None and (_WORKER["runner_key"] != key or not runner.alive):
         close_runners()
         runner = None
@@ -363,6 +372,7 @@ def score(
             summary.update({"evalset": evalsets[lay].name, "evalset_sha256": evalsets[lay].sha256})
             results.append(LayoutResult(lay, summary, logs))
     finally:
+        executor.close()
         close_runners()  # the serial executor's, kept in this process
     doc = {
         "policy": policy,

@@ -88,8 +88,12 @@ def _train(cfg: Config) -> tuple[str, float]:
 def train(cfgs: list[Config], workers: int | None) -> None:
     todo = [c for c in cfgs if not _done(c)]
     print(f"{len(cfgs) - len(todo)} of {len(cfgs)} runs already complete; training {len(todo)}")
-    for folder, seconds in get_executor(workers).map(_train, todo, desc="training"):
-        print(f"{folder}: {seconds:.1f} s")
+    executor = get_executor(workers)
+    try:
+        for folder, seconds in executor.map(_train, todo, desc="training"):
+            print(f"{folder}: {seconds:.1f} s")
+    finally:
+        executor.close()
 
 
 def score_all(cfgs: list[Config], workers: int | None) -> None:

@@ -22,7 +22,7 @@ from benchmark.evalsets import EvalSetError, build_evalset_text, data_dir, load_
 from benchmark.layouts import LAYOUT_NAMES, load_layout
 from benchmark.leaderboard import load_scores, render
 from benchmark.recording import RunRecorder, read_mcap
-from benchmark.sandbox import Limits, PolicyFailure
+from benchmark.sandbox import Limits, PolicyFailure, PolicyProcess
 from benchmark.scoring import ResumeError, run_meta, score
 
 ROOT = Path(__file__).parent.parent
@@ -336,3 +336,27 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
     assert sorted(p.name for p in rec.iterdir()) == ["greedy-cross.mcap", "greedy-cross.rrd"]
     with pytest.raises(AssertionError, match="played"):  # and a fresh run does play
         score("greedy", "cross", out=tmp_path, **kw)
+
+
+def test_policy_process__switches_layout_without_a_new_process():
+    from benchmark.experts import GreedyExpert
+    from benchmark.observation import observe
+    from benchmark.rules import init_state
+
+    proc = PolicyProcess("greedy", "maze", Limits(), data_dir())
+    try:
+        pid = proc._proc.pid
+        proc.switch("cross")
+        assert proc._proc.pid == pid and proc.alive
+        layout = load_layout("cross")
+        m = load_evalset("cross").maps[0]
+        obs = {k: v[0] for k, v in observe(init_state(layout, [m])).items()}
+        proc.reset(obs, {}, 5.0)
+        action, subgoal = proc.act(obs, 5.0)
+        expert = GreedyExpert(layout)
+        assert action == expert.act(obs) and subgoal == expert.subgoal()
+        with pytest.raises(PolicyFailure, match=r"no layout named .no_such_layout."):
+            proc.switch("no_such_layout")
+        assert not proc.alive
+    finally:
+        proc.close()
