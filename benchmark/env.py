@@ -14,9 +14,10 @@ from benchmark.generator import Map, generate_map
 from benchmark.layouts import Layout, load_layout
 from benchmark.observation import SlotObserver, observation_space
 from benchmark.render import render_ansi, render_rgb
-from benchmark.rules import State, init_state, single_stepper
+from benchmark.rules import State, init_state, reset_slots, single_stepper
 
 _INT64 = np.int64  # what Discrete.sample() returns
+_SLOT_0 = (0,)
 
 
 class ResetNeeded(gym.error.ResetNeeded, RuntimeError):
@@ -104,11 +105,14 @@ class RecallGridEnv(gym.Env):
         self._revealed: list[str] = []
         self._map_seed = -1
 
+    _state_lent = True  # env.state was handed out since the last reset (class default: pickles)
+
     @property
     def state(self) -> State:
         """The batch-of-one core state (hidden values included: not for policies)."""
         if self._state is None:
             raise ResetNeeded("call reset() before using the environment")
+        self._state_lent = True  # the caller may keep it: the next episode gets a fresh one
         return self._state
 
     def reset(
@@ -123,9 +127,13 @@ class RecallGridEnv(gym.Env):
             m = generate_map(self.layout, map_seed)
         self._map = m
         self._map_seed = int(m.seed)
-        # A fresh state each episode: a caller may keep the last episode's ``env.state``.
-        self._state = init_state(self.layout, [m])
-        self._step_slot = single_stepper(self._state)
+        if self._state is None or self._state_lent:
+            # A fresh state: a caller may keep the last episode's ``env.state``.
+            self._state = init_state(self.layout, [m])
+            self._step_slot = single_stepper(self._state)
+            self._state_lent = False
+        else:  # a state nobody else has seen: started over in place, its stepper still bound
+            reset_slots(self._state, _SLOT_0, (m,))
         if self._observer is None:
             self._observer = SlotObserver(self._state, 0)
             obs = self._observer.observe()
@@ -183,6 +191,7 @@ class RecallGridEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def __getstate__(self) -> dict[str, Any]:
+        self._state_lent = True  # a copy (copy.copy too) may share the state from here on
         d = self.__dict__.copy()
         d["_step_slot"] = None  # a compiled entry point: rebound on unpickling
         return d

@@ -71,6 +71,17 @@ def single_env_breakdown(env_id: str = "RecallGrid/Maze-v0") -> dict[str, float]
     }
 
 
+def generate_map_us(rounds: int = 5, n: int = 300) -> dict[str, float]:
+    """Microseconds of CPU time per ``generate_map`` call, by built-in layout (best of rounds)."""
+    out = {}
+    for name in LAYOUT_NAMES:
+        lay = load_layout(name)
+        generate_map(lay, 0)  # compile or load the compiled path
+        seeds = iter(range(10**6, 10**7))
+        out[name] = _best_us(lambda lay=lay, s=seeds: generate_map(lay, next(s)), n, rounds)
+    return out
+
+
 def batched_steps_per_s(batch: int, layout: str = "maze", seconds: float = 2.0) -> float:
     lay = load_layout(layout)
     maps = [generate_map(lay, s) for s in range(min(batch, 256))]
@@ -106,6 +117,8 @@ def main() -> None:
     print(f"MiniGrid-Empty-8x8-v0 {mg:,.0f} steps/s; ratio {ours / mg:.1f}x (target 20x)")
     parts = ", ".join(f"{k} {v:.2f}" for k, v in single_env_breakdown().items())
     print(f"  per RecallGrid step, us: {parts} (best of 5)")
+    gen = ", ".join(f"{k} {v:.1f}" for k, v in generate_map_us().items())
+    print(f"generate_map, us per map: {gen} (CPU time, best of 5)")
     for b in (1, 64, 4096):
         print(f"batched core, batch {b:>4}: {batched_steps_per_s(b):,.0f} steps/s (CPU time)")
     for lay in LAYOUT_NAMES:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import pickle
 from pathlib import Path
@@ -251,3 +252,50 @@ def test_pickled_env__continues_the_same_episode():
         _assert_same_obs(o2, o1)
         if te1 or tr1:
             break
+
+
+def _episodes(env, peek: bool, n: int = 600):
+    """``n`` random steps over several episodes, ``env.state`` read after each step if ``peek``."""
+    obs, info = env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    out = [(obs, info)]
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(int(rng.integers(5)))
+        out.append((obs, r, term, trunc, info))
+        if peek:
+            out.append(env.state.slots.copy())
+        if term or trunc:
+            out.append(env.reset())
+    return out
+
+
+def test_reset__in_place_or_fresh_state_plays_the_same_episodes():
+    # An env whose state nobody sees starts each episode over in place; one whose state is
+    # read every step gets a fresh state each episode. Both play exactly the same.
+    quiet, peeked = _episodes(RecallGridEnv("maze"), False), _episodes(RecallGridEnv("maze"), True)
+    peeked = [x for x in peeked if not isinstance(x, np.ndarray)]
+    assert len(quiet) == len(peeked)
+    for a, b in zip(quiet, peeked, strict=True):
+        _assert_same_obs(a[0], b[0])
+        assert a[1:] == b[1:]
+
+
+def test_reset__a_kept_state_or_copy_keeps_its_episode():
+    env = RecallGridEnv("maze")
+    env.reset(seed=1)
+    env.reset(seed=2)  # in place: nobody has seen the state
+    for a in (0, 1, 2, 3):
+        env.step(a)
+    kept = env.state
+    snapshot = kept.copy()
+    env.reset(seed=3)
+    env.step(0)
+    assert env.state is not kept
+    for name in ("slots", "present", "known", "values", "history", "item_cells", "cell_item"):
+        assert np.array_equal(getattr(kept, name), getattr(snapshot, name)), name
+    env.reset(seed=4)
+    clone = copy.copy(env)  # shares the state until one of them starts a fresh one
+    before = clone.state.copy()
+    env.reset(seed=5)
+    assert np.array_equal(clone.state.slots, before.slots)
+    assert np.array_equal(clone.state.values, before.values)

@@ -6,7 +6,10 @@ The digests below were computed with the original (pure numpy) generator: any ch
 
 from __future__ import annotations
 
+import copy
 import hashlib
+import pickle
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -106,3 +109,20 @@ def test_generate_map__arrays_are_read_only_and_round_trip():
 def test_generate_map__refuses_a_negative_seed():
     with pytest.raises(ValueError, match="seed must be >= 0"):
         generate_map(load_layout("maze"), -1)
+
+
+def test_generate_map__threads_get_the_same_maps():
+    layout = load_layout("unbalanced_cross")
+    seeds = range(3000)
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda s: generate_map(layout, s), seeds))
+    assert threaded == [generate_map(layout, s) for s in seeds]
+
+
+def test_generate_map__numpy_integer_seeds_and_a_copied_layout():
+    layout = load_layout("maze")
+    m = generate_map(layout, 12345)
+    assert generate_map(layout, np.int64(12345)) == m
+    assert generate_map(layout, np.uint64(12345)).seed == 12345
+    for other in (pickle.loads(pickle.dumps(layout)), copy.deepcopy(layout)):
+        assert generate_map(other, 12345) == m
