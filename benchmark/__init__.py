@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 register_envs()
 
 
-def score(*args, **kwargs):  # type: ignore[no-untyped-def]
+def score(*args, **kwargs):
     """Score a policy on the evaluation sets: see :func:`benchmark.scoring.score`."""
     from benchmark.scoring import score as _score
 

@@ -181,11 +181,11 @@ def draw_png(layout: Layout, ep: EpisodeLog, path: str | Path, title: str = "") 
         prev = cur
     ax.set_xticks([])
     ax.set_yticks([])
-    r = ep.record()
+    rec = ep.record()
     ax.set_title(
         title
-        or f"map {r['map_index']} seed {r['map_seed']}: {r['steps']} steps, "
-        f"{'success' if r['success'] else 'failure'}, {r['recalls']} recalls"
+        or f"map {rec['map_index']} seed {rec['map_seed']}: {rec['steps']} steps, "
+        f"{'success' if rec['success'] else 'failure'}, {rec['recalls']} recalls"
     )
     path = Path(path)
     fig.savefig(path, dpi=100, bbox_inches="tight")

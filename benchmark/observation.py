@@ -98,7 +98,7 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
 
 def _record_dtype(space: spaces.Dict) -> np.dtype:
     """One observation as a C record: the 8-byte fields first, so that every field is aligned."""
-    fields = [(k, space[k].dtype, space[k].shape) for k in OBS_KEYS]
+    fields = [(k, np.dtype(space[k].dtype), space[k].shape) for k in OBS_KEYS]
     fields.sort(key=lambda f: -f[1].itemsize)  # stable: OBS_KEYS order within a size
     return np.dtype(fields)
 
@@ -122,6 +122,7 @@ class SlotObserver:
 
     def _bind(self) -> None:
         fields = self._dtype.fields
+        assert fields is not None
         for k in ("position", "steps", "inventory", "known_values"):
             assert fields[k][0].base.itemsize == 8 and fields[k][1] % 8 == 0, k
         self._record = np.ndarray((), self._dtype, self._bytes)

@@ -314,11 +314,11 @@ def board_frames(
     frames[:] = bg
     pad = max(cell // 5, 1)
     for i, (flat, t) in enumerate(zip(ep.item_cells, ep.item_types, strict=True)):
-        r, c = divmod(int(flat), board.cols)
+        ir, ic = divmod(int(flat), board.cols)
         frames[
             present[:, i],
-            r * cell + pad : (r + 1) * cell - pad,
-            c * cell + pad : (c + 1) * cell - pad,
+            ir * cell + pad : (ir + 1) * cell - pad,
+            ic * cell + pad : (ic + 1) * cell - pad,
         ] = TYPE_COLORS[int(t)]
     inset = max(min(pad + 1, (cell - 1) // 2), 0)
     size = cell - 2 * inset
@@ -797,14 +797,14 @@ class _RrdWriter:
         evs = events(ep)
         if evs:
             f, unit = self._textlog, _unit_offsets(len(evs))
-            text = [event_text(e) for e in evs]
+            texts = [event_text(e) for e in evs]
             level = ["INFO" if e["kind"] == "reveal" else "WARN" for e in evs]
             out.append(
                 (
                     f"{root}/events",
                     [e["step"] + 1 for e in evs],
                     [
-                        self._column(f, "text", self._array(f, "text", text), unit),
+                        self._column(f, "text", self._array(f, "text", texts), unit),
                         self._column(f, "level", self._array(f, "level", level), unit),
                     ],
                 )

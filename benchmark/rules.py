@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numba
 import numpy as np
@@ -85,13 +86,12 @@ class State:
 
     def copy(self) -> State:
         """An independent snapshot (the layout and move table are shared, being immutable)."""
-        kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        return State(
-            **{
-                k: (v.copy() if isinstance(v, np.ndarray) and k != "move" else v)
-                for k, v in kw.items()
-            }
-        )
+        kw: dict[str, Any] = {
+            f.name: (v.copy() if isinstance(v, np.ndarray) and f.name != "move" else v)
+            for f in fields(self)
+            for v in (getattr(self, f.name),)
+        }
+        return State(**kw)
 
 
 def init_state(layout: Layout, maps: Sequence[Map]) -> State:

@@ -165,6 +165,7 @@ def _worker_runner(chunk: _Chunk, evalset: EvalSet) -> Any:
     if (
         isinstance(runner, PolicyProcess)
         and runner.alive
+        and old is not None
         and old != key
         and old[::2] == key[::2]  # the same submission and limits, another layout
     ):
