@@ -50,16 +50,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from gymnasium import spaces
 
-from benchmark.constants import NUM_ACTIONS, NUM_TYPES, SUBGOAL_NONE, VALUE_LIMIT
+from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
 from benchmark.executor import get_executor
 from benchmark.experts import greedy_choice, optimal_plan, optimal_plans
-from benchmark.generator import MAX_ATTEMPTS, Map, generate_map
+from benchmark.generator import Map, generate_map, generate_maps
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
 from benchmark.observation import OBS_KEYS, observation_space, observe
 from benchmark.registration import env_id
 from benchmark.rollout import BatchPolicy, Rollout, run_batch
 from benchmark.rules import State, init_state, step
-from benchmark.values import PROCESSES, quantise
 
 NAMESPACE = "recallgrid"
 VERSION = 0
@@ -419,160 +418,6 @@ STEP_KEYS = ("inventory", "items_present", "known_types", "known_values", "posit
 EPISODE_KEYS = ("goal", "history", "item_positions", "item_types", "start", "walls")
 if sorted(STEP_KEYS + EPISODE_KEYS) != sorted(OBS_KEYS):
     raise ImportError("STEP_KEYS and EPISODE_KEYS must split benchmark.observation.OBS_KEYS")
-
-
-def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map]:
-    """``[generate_map(layout, s) for s in seeds]``, the same maps to the bit, batched.
-
-    Each seed still draws from its own PCG64 stream in :func:`benchmark.generator.generate_map`'s
-    order (consecutive normal draws merged into one call, which numpy fills alike); the value
-    processes, clipping, quantisation and feasibility tests then run on all maps at once, one
-    round of resampling at a time. Layouts with random item positions or fixed item values take
-    the reference path.
-    """
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        return []
-    if layout.random_item_positions or not layout.random_item_values or min(seeds, default=0) < 0:
-        return [generate_map(layout, s) for s in seeds]
-    board, names = layout.board, layout.processes
-    n_maps, n_types, h = len(seeds), NUM_TYPES, layout.history_length
-    length = h + 1
-    merton = names.index("merton") if "merton" in names else -1
-    lam = layout.process_params("merton")["lambda"] if merton >= 0 else 0.0
-    rngs = [np.random.Generator(np.random.PCG64(s)) for s in seeds]
-    if layout.random_start:
-        free = board.free_cells  # rng.choice(free) draws integers(0, len(free)), as here
-        starts = [int(free[r.integers(0, len(free))]) for r in rngs]
-    else:
-        starts = [board.start_cell] * n_maps
-    unbalanced = layout.value_scheme == "unbalanced"
-    types, goal = board.item_types, layout.goal_score
-    present = np.unique(types)
-    level_lo, level_hi = layout.level
-    procs_out = np.empty((n_maps, n_types), np.int64)
-    levels_out = np.empty((n_maps, n_types))
-    seqs_out = np.empty((n_maps, n_types, length))
-    attempts = np.zeros(n_maps, np.int64)
-    pending = np.arange(n_maps)
-    for attempt in range(1, MAX_ATTEMPTS + 1):
-        k = len(pending)
-        procs = np.empty((k, n_types), np.int64)
-        uniforms = np.empty((k, n_types))
-        normals = np.zeros((k, 2 * n_types * length))  # eps_t, then z_t for a merton type t
-        n_jumps = np.zeros((k, n_types, length), np.int64)
-        jackpot = np.zeros(k, np.int64)
-        jackpot_u = np.zeros(k)
-        for r, b in enumerate(pending.tolist()):
-            rng = rngs[b]
-            p = rng.integers(len(names), size=n_types)
-            procs[r] = p
-            uniforms[r] = rng.uniform(level_lo, level_hi, size=n_types)
-            row = normals[r]
-            p_list = p.tolist()
-            if merton not in p_list:
-                rng.standard_normal(out=row[: n_types * length])
-            else:
-                at = due = 0  # normals drawn so far, normals due before the next Poisson draw
-                for t, pt in enumerate(p_list):
-                    due += length
-                    if pt == merton:
-                        rng.standard_normal(out=row[at : at + due])
-                        at, due = at + due, length
-                        n_jumps[r, t] = rng.poisson(lam, length)
-                rng.standard_normal(out=row[at : at + due])
-            if unbalanced:
-                jackpot[r] = present[rng.integers(0, len(present))]  # rng.choice(present)
-                jackpot_u[r] = rng.uniform(*layout.jackpot)
-        sizes = length * (1 + (procs == merton))
-        first = (np.cumsum(sizes, axis=1) - sizes)[:, :, None] + np.arange(length)
-        eps = np.take_along_axis(normals, first.reshape(k, -1), axis=1).reshape(first.shape)
-        z = np.take_along_axis(
-            normals, np.minimum(first + length, normals.shape[1] - 1).reshape(k, -1), axis=1
-        ).reshape(first.shape)
-        levels = quantise(uniforms)
-        x = np.empty((k, n_types, length))
-        for j, name in enumerate(names):
-            sel = procs == j
-            if not sel.any():
-                continue
-            # The very expressions of benchmark.values.sample_sequence, a row per (map, type).
-            params = layout.process_params(name)
-            sigma = params["sigma"]
-            level, e = levels[sel][:, None], eps[sel]
-            if name == "pure_normal":
-                x[sel] = level + sigma * e
-            elif name == "progressive_normal":
-                x[sel] = level + np.cumsum(sigma * e, axis=1)
-            elif name == "gbm":
-                x[sel] = level * np.exp(
-                    np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * e, axis=1)
-                )
-            elif name == "merton":
-                nj = n_jumps[sel]
-                jumps = nj * params["jump_mu"] + np.sqrt(nj) * params["jump_sigma"] * z[sel]
-                x[sel] = level * np.exp(
-                    np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * e + jumps, axis=1)
-                )
-            else:
-                raise ValueError(f"unknown value process {name!r} (expected one of {PROCESSES})")
-        seqs = quantise(np.clip(x, -VALUE_LIMIT, VALUE_LIMIT))
-        values = seqs[:, :, h]
-        # Values are multiples of 1/VALUE_QUANTUM, so these sums are exact in any order.
-        if unbalanced:
-            rows = np.arange(k)
-            values[rows, jackpot] = quantise(jackpot_u)
-            others = np.where(types != jackpot[:, None], values[:, types], 0.0).sum(axis=1)
-            feasible = (values[rows, jackpot] >= goal) & (goal > others)
-        else:
-            feasible = np.ones(k, bool)
-        feasible &= values[:, types].sum(axis=1) >= goal
-        done = pending[feasible]
-        procs_out[done], levels_out[done], seqs_out[done] = (
-            procs[feasible],
-            levels[feasible],
-            seqs[feasible],
-        )
-        attempts[done] = attempt
-        pending = pending[~feasible]
-        if not len(pending):
-            break
-    else:
-        raise RuntimeError(
-            f"{layout.source}: no feasible values in {MAX_ATTEMPTS} draws for seed "
-            f"{seeds[int(pending[0])]}; raise 'level' or lower 'goal_score'"
-        )
-    global_procs = np.array([PROCESSES.index(p) for p in names], np.int64)[procs_out]
-    values_out = seqs_out[:, :, h].copy()
-    for arr in (seqs_out, values_out, levels_out):
-        arr.setflags(write=False)  # and so every map's views of them, as generate_map's arrays
-    name, version = layout.name, layout.version
-    maps = [
-        Map(
-            layout=name,
-            layout_version=version,
-            seed=seed,
-            start_cell=start,
-            item_cells=board.item_cells,
-            item_types=types,
-            processes=procs,
-            levels=levels,
-            history=seqs[:, :h],
-            values=values,
-            attempts=tries,
-        )
-        for seed, start, procs, levels, seqs, values, tries in zip(
-            seeds,
-            starts,
-            global_procs,
-            levels_out,
-            seqs_out,
-            values_out,
-            attempts.tolist(),
-            strict=True,
-        )
-    ]
-    return maps
 
 
 @dataclass

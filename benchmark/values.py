@@ -31,21 +31,40 @@ def sample_sequence(
 ) -> np.ndarray:
     """A sequence of ``length`` values from one process, clipped to ``VALUE_LIMIT`` and
     quantised (see ``VALUE_QUANTUM``)."""
-    sigma = params["sigma"]
+    if process not in PROCESSES:
+        raise ValueError(f"unknown value process {process!r} (expected one of {PROCESSES})")
     eps = rng.standard_normal(length)
+    if process != "merton":
+        return process_values(process, level, params, eps)
+    n_jumps = rng.poisson(params["lambda"], length)
+    return process_values(process, level, params, eps, n_jumps, rng.standard_normal(length))
+
+
+def process_values(
+    process: str,
+    level: float | np.ndarray,
+    params: dict[str, float],
+    eps: np.ndarray,
+    n_jumps: np.ndarray | None = None,
+    z: np.ndarray | None = None,
+) -> np.ndarray:
+    """The values of ``process`` from its draws, along the last axis (any leading axes are
+    independent sequences, ``level`` broadcasting against them): ``eps`` the standard normals,
+    and for ``merton`` the jump counts and the standard normals of their sizes. Clipped to
+    ``VALUE_LIMIT`` and quantised. :func:`sample_sequence` and the batched map generator both
+    compute values here, so the formulas exist once."""
+    sigma = params["sigma"]
     if process == "pure_normal":
         x = level + sigma * eps
     elif process == "progressive_normal":
-        x = level + np.cumsum(sigma * eps)
+        x = level + np.cumsum(sigma * eps, axis=-1)
     elif process == "gbm":
-        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps))
+        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps, axis=-1))
     elif process == "merton":
-        n_jumps = rng.poisson(params["lambda"], length)
+        assert n_jumps is not None and z is not None
         # The sum of N i.i.d. N(mu_J, sigma_J) jumps is N(N mu_J, sqrt(N) sigma_J).
-        jumps = n_jumps * params["jump_mu"] + np.sqrt(n_jumps) * params[
-            "jump_sigma"
-        ] * rng.standard_normal(length)
-        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps + jumps))
+        jumps = n_jumps * params["jump_mu"] + np.sqrt(n_jumps) * params["jump_sigma"] * z
+        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps + jumps, axis=-1))
     else:
         raise ValueError(f"unknown value process {process!r} (expected one of {PROCESSES})")
     return quantise(np.clip(x, -VALUE_LIMIT, VALUE_LIMIT))

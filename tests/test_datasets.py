@@ -21,7 +21,7 @@ import pytest
 import benchmark  # noqa: F401 (registers the env ids)
 from benchmark import datasets as D
 from benchmark.experts import optimal_plan, optimal_plans
-from benchmark.generator import generate_map
+from benchmark.generator import generate_map, generate_maps
 from benchmark.layouts import LAYOUT_NAMES
 from benchmark.observation import observation_space
 
@@ -177,17 +177,17 @@ def test_build__chunks_and_workers_do_not_change_content(
 def test_generate_maps__the_maps_of_generate_map(layout_name: str) -> None:
     layout = D._layout(layout_name)
     seeds = [*range(300), 999_999, 123_456_789, 1_000_000_000]
-    for seed, got in zip(seeds, D.generate_maps(layout, seeds), strict=True):
+    for seed, got in zip(seeds, generate_maps(layout, seeds), strict=True):
         ref = generate_map(layout, seed)
         assert got == ref and got.attempts == ref.attempts, seed
         assert not got.values.flags.writeable and not got.history.flags.writeable
-    assert D.generate_maps(layout, []) == []
+    assert generate_maps(layout, []) == []
 
 
 @pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
 def test_optimal_plans__the_plans_of_optimal_plan(layout_name: str) -> None:
     layout = D._layout(layout_name)
-    maps = D.generate_maps(layout, range(150))
+    maps = generate_maps(layout, range(150))
     plans = optimal_plans(layout, maps)
     for b, m in enumerate(maps):
         ref = optimal_plan(layout, m)
