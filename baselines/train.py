@@ -94,7 +94,6 @@ class Trainer:
         self.rnd = RND(self.layout.board.num_cells) if cfg.rnd else None
         self.rnd_opt = torch.optim.Adam(self.rnd.parameters(), lr=cfg.lr) if self.rnd else None
         self.controller = Controller(self.layout, self.method, upper, lower, cfg.upper_period)
-        self.lower_mask = torch.tensor([True] * 4 + [self.method.lower_recall])
         self.uses_expert = self.method.bc or self.method.cql
         self.phases = [
             ("bc", cfg.bc_steps if self.method.bc else 0),
@@ -160,7 +159,7 @@ class Trainer:
             mask = batch["mask"]
         else:
             q = level.net(batch["pos"], batch["goal"])
-            mask = self.lower_mask.expand_as(q)
+            mask = self.controller.lower_mask.expand_as(q)
         qm = masked(q, mask)
         a = batch["action"]
         if phase == "bc":
