@@ -20,7 +20,6 @@ and an embedding of the agent's cell.
 from __future__ import annotations
 
 import sys
-import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -28,11 +27,11 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from torch import nn
 
 from baselines import checkpoints
 from baselines.features import cells, upper_dim, upper_features
+from baselines.loop import Run
 from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
@@ -261,7 +260,7 @@ class RL2Policy:
         return int(self.actor.greedy({k: np.asarray(v)[None] for k, v in observation.items()})[0])
 
 
-class RL2Trainer:
+class RL2Trainer(Run):
     """PPO over ``envs`` maps at once; ``run()`` trains (resuming if ``cfg.resume``)."""
 
     def __init__(self, cfg: RL2Config, progress: bool = True) -> None:
@@ -274,9 +273,9 @@ class RL2Trainer:
         self.rng = np.random.Generator(np.random.PCG64([cfg.seed, 0x2112]))
         self.net = RL2Net(feature_dim(self.layout), self.layout.board.num_cells, cfg.hidden)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
-        self.it = 0
-        self.elapsed = 0.0
-        self.curves: list[dict[str, Any]] = []
+        self.total = cfg.bc_steps + cfg.iterations
+        self.title = f"RL² on {self.layout.name}, seed {cfg.seed}"
+        self.start_run()
         b = cfg.envs
         self.state: State = init_state(self.layout, training_maps(self.layout, self.rng, b))
         self.actor = RL2Actor(self.layout, self.net, b)
@@ -437,113 +436,44 @@ class RL2Trainer:
 
         return self.validation.evaluate(policy)
 
-    def state_dict(self) -> dict[str, Any]:
+    def prepare(self) -> None:
+        if self.cfg.bc_steps and self.t < self.cfg.bc_steps:
+            self._load_expert()
+
+    def train_step(self) -> tuple[str, dict[str, float]]:
+        if self.t < self.cfg.bc_steps:
+            return "bc", {"loss": self._bc_step()}
+        data, h0 = self._collect()
+        return "online", {"loss": self._update(data, h0)}
+
+    def curve_extra(self) -> dict[str, Any]:
+        done, self.finished, self.succeeded = (self.finished, self.succeeded), 0, 0
+        return {"train_success": done[1] / done[0] if done[0] else None}
+
+    def training_extra(self) -> dict[str, Any]:
+        online = max(self.t - self.cfg.bc_steps, 0)
+        return {"env_steps": online * self.cfg.envs * self.cfg.rollout}
+
+    def write_checkpoint(self, training: dict[str, Any]) -> None:
+        save_rl2(self.folder, self.cfg, self.net, training)
+
+    def own_state(self) -> dict[str, Any]:
         return {
-            "config": self.cfg.to_dict(),
-            "it": self.it,
             "finished": self.finished,
             "succeeded": self.succeeded,
-            "elapsed": self.elapsed,
-            "curves": self.curves,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
             "net": self.net.state_dict(),
             "opt": self.opt.state_dict(),
             "core": checkpoints.env_state(self.state),
             "actor": {k: getattr(self.actor, k) for k in ACTOR_STATE},
         }
 
-    def load_state_dict(self, d: dict[str, Any]) -> None:
-        where = self.folder / checkpoints.RESUME_JSON
-        saved = RL2Config.from_dict(d["config"], str(where)).to_dict()
-        diff = [k for k, v in saved.items() if self.cfg.to_dict()[k] != v]
-        if diff:
-            raise ConfigError(
-                f"{where}: the stopped run had a different config (field(s) {', '.join(diff)})"
-            )
-        self.it, self.elapsed, self.curves = d["it"], d["elapsed"], d["curves"]
+    def load_own_state(self, d: dict[str, Any]) -> None:
         self.finished, self.succeeded = d["finished"], d["succeeded"]
         self.net.load_state_dict(d["net"])
         self.opt.load_state_dict(d["opt"])
         checkpoints.restore_env(self.state, d["core"])
         for k in ACTOR_STATE:
             setattr(self.actor, k, d["actor"][k].clone() if k == "h" else d["actor"][k].copy())
-        self.rng.bit_generator.state = d["rng"]
-        torch.set_rng_state(d["torch_rng"])
-
-    def save(self, complete: bool) -> None:
-        from baselines.train import write_curves
-
-        last = self.curves[-1] if self.curves else {}
-        training = {
-            "complete": complete,
-            "steps_done": self.it,
-            "env_steps": max(self.it - self.cfg.bc_steps, 0) * self.cfg.envs * self.cfg.rollout,
-            "seconds": round(self.elapsed, 2),
-            "torch": torch.__version__,
-            "validation": {k: last.get(k) for k in ("val_success", "val_return", "val_speed")},
-        }
-        save_rl2(self.folder, self.cfg, self.net, training)
-        write_curves(self.folder, self.curves, f"RL² on {self.layout.name}, seed {self.cfg.seed}")
-        if complete:
-            checkpoints.remove_resume(self.folder)
-        else:
-            checkpoints.save_resume(self.folder, self.state_dict())
-
-    def run(self, stop_at: int | None = None) -> Path:
-        cfg = self.cfg
-        if cfg.resume:
-            self.load_state_dict(checkpoints.load_resume(self.folder))
-        elif (self.folder / checkpoints.RESUME_JSON).exists():
-            raise ConfigError(f"{self.folder}: holds a stopped run; pass --resume to continue it")
-        total = cfg.bc_steps + cfg.iterations
-        end = total if stop_at is None else min(stop_at, total)
-        if cfg.bc_steps and self.it < cfg.bc_steps:
-            self._load_expert()
-        t0 = time.perf_counter() - self.elapsed
-        cols = (
-            TextColumn("{task.description}"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total} {task.fields[info]}"),
-            TimeElapsedColumn(),
-        )
-        with Progress(*cols, disable=not self.progress) as bar:
-            task = bar.add_task(
-                f"RL² {cfg.layout} s{cfg.seed}", total=total, completed=self.it, info=""
-            )
-            while self.it < end:
-                phase = "bc" if self.it < cfg.bc_steps else "online"
-                if phase == "bc":
-                    loss = self._bc_step()
-                else:
-                    data, h0 = self._collect()
-                    loss = self._update(data, h0)
-                self.it += 1
-                self.elapsed = time.perf_counter() - t0
-                if self.it % cfg.eval_every == 0 or self.it in (cfg.bc_steps, total):
-                    row = {
-                        "step": self.it,
-                        "phase": phase,
-                        "loss_lower": loss,
-                        "elapsed_s": round(self.elapsed, 2),
-                        "train_success": self.succeeded / self.finished if self.finished else None,
-                        **self.evaluate(),
-                    }
-                    self.finished = self.succeeded = 0
-                    self.curves.append(row)
-                    bar.update(task, info=f"val success {row['val_success']:.2f}")
-                bar.update(task, completed=self.it)
-                over = self.elapsed > cfg.time_limit_s
-                if (self.it % cfg.checkpoint_every == 0 and self.it < total) or over:
-                    self.save(complete=False)
-                if over and self.it < total:
-                    print(
-                        f"time limit reached at step {self.it}: saved; --resume continues",
-                        file=sys.stderr,
-                    )
-                    return self.folder
-        self.save(complete=self.it >= total)
-        return self.folder
 
 
 def save_rl2(folder: Path, cfg: RL2Config, net: RL2Net, training: dict[str, Any]) -> None:

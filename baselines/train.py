@@ -21,10 +21,8 @@ uninterrupted one.
 from __future__ import annotations
 
 import copy
-import csv
 import json
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,11 +30,11 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from baselines import checkpoints
 from baselines.agent import Controller
 from baselines.features import upper_dim
+from baselines.loop import Run
 from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError, TrainConfig
 from baselines.networks import RND, masked
@@ -51,19 +49,6 @@ from benchmark.layouts import load_layout
 from benchmark.observation import observe
 from benchmark.rules import State, init_state, reset_slots, step
 
-CURVE_FIELDS = (
-    "step",
-    "phase",
-    "loss_upper",
-    "loss_lower",
-    "eps",
-    "val_success",
-    "val_return",
-    "val_speed",
-    "train_success",
-    "elapsed_s",
-)
-
 
 @dataclass
 class Level:
@@ -76,7 +61,7 @@ class Level:
     expert: Replay | None
 
 
-class Trainer:
+class Trainer(Run):
     """One training run; ``run()`` does it, resuming from ``cfg.folder`` if ``cfg.resume``."""
 
     def __init__(self, cfg: TrainConfig, progress: bool = True) -> None:
@@ -101,10 +86,8 @@ class Trainer:
             ("online", cfg.online_steps),
         ]
         self.total = sum(n for _, n in self.phases)
-        self.t = 0
-        self.curves: list[dict[str, Any]] = []
-        self.losses: dict[str, list[float]] = {"upper": [], "lower": []}
-        self.elapsed = 0.0
+        self.title = f"{self.method.label} on {self.layout.name}, seed {cfg.seed}"
+        self.start_run()
         self.state: State | None = None
         self.validation = Validation(self.layout, cfg.eval_maps)
 
@@ -342,40 +325,41 @@ class Trainer:
 
         return self.validation.evaluate(policy)
 
-    def _training_info(self, complete: bool) -> dict[str, Any]:
-        last = self.curves[-1] if self.curves else {}
-        return {
-            "complete": complete,
-            "steps_done": self.t,
-            "steps_total": self.total,
-            "seconds": round(self.elapsed, 2),
-            "torch": torch.__version__,
-            "validation": {k: last.get(k) for k in ("val_success", "val_return", "val_speed")},
-        }
+    def write_checkpoint(self, training: dict[str, Any]) -> None:
+        live = self.controller
+        checkpoints.save_checkpoint(self.folder, self.cfg, live.upper, live.lower, training)
 
-    def save(self, complete: bool) -> None:
-        live, info = self.controller, self._training_info(complete)
-        checkpoints.save_checkpoint(self.folder, self.cfg, live.upper, live.lower, info)
-        write_curves(
-            self.folder,
-            self.curves,
-            f"{self.method.label} on {self.layout.name}, seed {self.cfg.seed}",
-        )
-        if complete:
-            checkpoints.remove_resume(self.folder)
-        else:
-            checkpoints.save_resume(self.folder, self.state_dict())
+    def curve_extra(self) -> dict[str, Any]:
+        return {"eps": round(self.eps(), 4)}
 
-    def state_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {
-            "config": self.cfg.to_dict(),
-            "t": self.t,
-            "elapsed": self.elapsed,
-            "curves": self.curves,
-            "losses": self.losses,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-        }
+    def prepare(self) -> None:
+        if self.uses_expert:
+            self._load_expert()
+
+    def train_step(self) -> tuple[str, dict[str, float]]:
+        phase = self.phase(self.t)
+        if phase == "online":
+            if self.state is None:
+                self._start_online()
+            self._online_step()
+        losses = {}
+        for name, level in (("upper", self.upper), ("lower", self.lower)):
+            loss = self._update(level, phase)
+            if loss is not None:
+                losses[f"loss_{name}"] = loss
+        if self.rnd is not None and phase == "online" and self.rnd_opt is not None:
+            b = self.lower.online.sample(self.cfg.batch_size, self.rng)
+            rnd_loss = self.rnd(b["next_pos"]).mean()
+            self.rnd_opt.zero_grad(set_to_none=True)
+            rnd_loss.backward()
+            self.rnd_opt.step()
+        if (self.t + 1) % self.cfg.target_every == 0:
+            for level in (self.upper, self.lower):
+                level.target.load_state_dict(level.net.state_dict())
+        return phase, losses
+
+    def own_state(self) -> dict[str, Any]:
+        d: dict[str, Any] = {}
         for name, level in (("upper", self.upper), ("lower", self.lower)):
             d[name] = {
                 "net": level.net.state_dict(),
@@ -394,17 +378,7 @@ class Trainer:
             }
         return d
 
-    def load_state_dict(self, d: dict[str, Any]) -> None:
-        where = self.folder / checkpoints.RESUME_JSON
-        saved, now = TrainConfig.from_dict(d["config"], str(where)).to_dict(), self.cfg.to_dict()
-        diff = [k for k, v in saved.items() if now[k] != v and k != "resume"]
-        if diff:
-            raise ConfigError(
-                f"{where}: the stopped run had a different "
-                f"config (field(s) {', '.join(diff)}); resume with the same flags"
-            )
-        self.t, self.elapsed = d["t"], d["elapsed"]
-        self.curves, self.losses = d["curves"], d["losses"]
+    def load_own_state(self, d: dict[str, Any]) -> None:
         for name, level in (("upper", self.upper), ("lower", self.lower)):
             level.net.load_state_dict(d[name]["net"])
             level.target.load_state_dict(d[name]["target"])
@@ -422,118 +396,6 @@ class Trainer:
             self.controller.age[...] = env["age"]
             for k, v in env["seg"].items():
                 self.seg[k][...] = v
-        # Last: starting the online batch above draws maps from the generator.
-        self.rng.bit_generator.state = d["rng"]
-        torch.set_rng_state(d["torch_rng"])
-
-    def run(self, stop_at: int | None = None) -> Path:
-        """Train to the end (or to step ``stop_at``, leaving a resumable run); the folder."""
-        if self.cfg.resume:
-            self.load_state_dict(checkpoints.load_resume(self.folder))
-        elif (self.folder / checkpoints.RESUME_JSON).exists():
-            raise ConfigError(
-                f"{self.folder}: holds a stopped run; pass --resume to continue it, or choose "
-                "another --out"
-            )
-        if self.uses_expert:
-            self._load_expert()
-        t0 = time.perf_counter() - self.elapsed
-        end = self.total if stop_at is None else min(stop_at, self.total)
-        columns = (
-            TextColumn("{task.description}"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total} {task.fields[info]}"),
-            TimeElapsedColumn(),
-        )
-        losses = self.losses
-        with Progress(*columns, disable=not self.progress, transient=False) as bar:
-            desc = f"{self.method.label} {self.layout.name} s{self.cfg.seed}"
-            task = bar.add_task(desc, total=self.total, completed=self.t, info="")
-            while self.t < end:
-                phase = self.phase(self.t)
-                if phase == "online":
-                    if self.state is None:
-                        self._start_online()
-                    self._online_step()
-                for name, level in (("upper", self.upper), ("lower", self.lower)):
-                    loss = self._update(level, phase)
-                    if loss is not None:
-                        losses[name].append(loss)
-                if self.rnd is not None and phase == "online" and self.rnd_opt is not None:
-                    b = self.lower.online.sample(self.cfg.batch_size, self.rng)
-                    rnd_loss = self.rnd(b["next_pos"]).mean()
-                    self.rnd_opt.zero_grad(set_to_none=True)
-                    rnd_loss.backward()
-                    self.rnd_opt.step()
-                self.t += 1
-                if self.t % self.cfg.target_every == 0:
-                    for level in (self.upper, self.lower):
-                        level.target.load_state_dict(level.net.state_dict())
-                self.elapsed = time.perf_counter() - t0
-                if self.t % self.cfg.eval_every == 0 or self.t == self.total:
-                    row = {
-                        "step": self.t,
-                        "phase": phase,
-                        "eps": round(self.eps(), 4),
-                        "elapsed_s": round(self.elapsed, 2),
-                        **self.evaluate(),
-                    }
-                    for name in losses:
-                        row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else None
-                        losses[name].clear()
-                    self.curves.append(row)
-                    bar.update(task, info=f"val success {row['val_success']:.2f}")
-                bar.update(task, completed=self.t)
-                over_time = self.elapsed > self.cfg.time_limit_s
-                if (self.t % self.cfg.checkpoint_every == 0 and self.t < self.total) or over_time:
-                    self.save(complete=False)
-                if over_time and self.t < self.total:
-                    print(
-                        f"time limit {self.cfg.time_limit_s:.0f} s reached at step {self.t}/"
-                        f"{self.total}: saved; continue with --resume and a larger "
-                        "--time-limit-s",
-                        file=sys.stderr,
-                    )
-                    return self.folder
-        self.save(complete=self.t >= self.total)
-        return self.folder
-
-
-def write_curves(folder: Path, rows: list[dict[str, Any]], title: str) -> None:
-    """``curves.csv`` and ``curves.png`` (validation success and speed, losses) of a run."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "curves.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, CURVE_FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k) for k in CURVE_FIELDS})
-    if not rows:
-        return
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    steps = [r["step"] for r in rows]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.2))
-    ax1.plot(steps, [r["val_success"] for r in rows], label="success")
-    ax1.plot(steps, [r["val_speed"] for r in rows], label="speed wrt optimal")
-    ax1.set_ylim(-0.02, 1.02)
-    ax1.set_xlabel("step")
-    ax1.legend()
-    ax1.set_title("validation maps")
-    for name in ("loss_upper", "loss_lower"):
-        pts = [(r["step"], r[name]) for r in rows if r.get(name) is not None]
-        if pts:
-            ax2.plot(*zip(*pts, strict=True), label=name.removeprefix("loss_"))
-    ax2.set_yscale("log")
-    ax2.set_xlabel("step")
-    ax2.set_title("loss")
-    ax2.legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(folder / "curves.png", dpi=80)
-    plt.close(fig)
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:
