@@ -80,7 +80,7 @@ def save_checkpoint(
         "method": cfg.spec.name,
         "label": cfg.spec.label,
         "layout": cfg.layout,
-        "train": cfg.to_dict() | {"resume": False},
+        "train": cfg.to_dict(),
         "training": training,
     }
     write_checkpoint(folder, tensors, config)

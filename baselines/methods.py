@@ -9,7 +9,7 @@ command line (one flag per field, documented by the field's docstring).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -68,6 +68,77 @@ def get_method(name: str) -> Method:
     return METHODS[name]
 
 
+class ConfigIO:
+    """JSON round trip and range checks shared by the training configs (dataclasses with
+    ``layout``, ``out`` and ``resume`` fields)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)  # type: ignore[call-overload]
+        return d | {"out": None if d["out"] is None else str(d["out"]), "resume": False}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "config") -> Any:
+        """The config of a checkpoint's or resume state's JSON; ``ConfigError`` names the field."""
+        fs = fields(cls)  # type: ignore[arg-type]
+        unknown = sorted(set(d) - {f.name for f in fs})
+        if unknown:
+            raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}")
+        for f in fs:
+            required = f.default is MISSING and f.default_factory is MISSING
+            if required and f.name not in d:
+                raise ConfigError(f"{where}: missing field {f.name!r}")
+            want = _JSON_TYPES.get(str(f.type))
+            v = d.get(f.name)
+            bad = want is not None and (
+                not isinstance(v, want) or (f.type != "bool" and isinstance(v, bool))
+            )
+            if f.name in d and bad:
+                raise ConfigError(f"{where}: field {f.name!r} must be {f.type}, got {v!r}")
+        kw = dict(d)
+        if kw.get("out") is not None:
+            kw["out"] = Path(kw["out"])
+        try:
+            return cls(**kw).validate()  # type: ignore[attr-defined]
+        except ConfigError as e:
+            raise ConfigError(f"{where}: {e}") from None
+
+    def check(
+        self,
+        at_least_1: tuple[str, ...] = (),
+        non_negative: tuple[str, ...] = (),
+        positive: tuple[str, ...] = (),
+        unit: tuple[str, ...] = (),
+        unit_open: tuple[str, ...] = (),
+    ) -> None:
+        """The layout, then each named field in its range (``unit``: [0, 1]; ``unit_open``:
+        [0, 1)); raises ``ConfigError`` naming the first that is out."""
+        layout = getattr(self, "layout")  # noqa: B009
+        if layout not in LAYOUT_NAMES:
+            raise ConfigError(
+                f"layout: unknown {layout!r}; expected one of {', '.join(LAYOUT_NAMES)}"
+            )
+        rules = (
+            (at_least_1, lambda v: v >= 1, "must be at least 1"),
+            (non_negative, lambda v: v >= 0, "must be non-negative"),
+            (positive, lambda v: v > 0, "must be positive"),
+            (unit, lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
+            (unit_open, lambda v: 0.0 <= v < 1.0, "must be in [0, 1)"),
+        )
+        for names, ok, what in rules:
+            for name in names:
+                if not ok(getattr(self, name)):
+                    raise ConfigError(f"{name}: {what}, got {getattr(self, name)}")
+
+
+_JSON_TYPES: dict[str, type | tuple[type, ...]] = {
+    "int": int,
+    "float": (int, float),
+    "bool": bool,
+    "str": str,
+    "MethodArg": str,
+}
+
+
 try:  # tyro reads the docstrings below as help; without it the markers are inert
     import tyro
 
@@ -77,7 +148,7 @@ except ImportError:  # pragma: no cover
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(ConfigIO):
     """Train one of the paper's hierarchical DQN methods on one layout with one seed."""
 
     method: MethodArg
@@ -140,41 +211,17 @@ class TrainConfig:
     def validate(self) -> TrainConfig:
         """Raise :class:`ConfigError` naming the first bad field; returns self."""
         get_method(self.method)
-        if self.layout not in LAYOUT_NAMES:
-            raise ConfigError(
-                f"layout: unknown {self.layout!r}; expected one of {', '.join(LAYOUT_NAMES)}"
-            )
-        positive = (
-            "envs",
-            "batch_size",
-            "hidden",
-            "target_every",
-            "upper_period",
-            "replay",
-            "eval_every",
-            "eval_maps",
-            "checkpoint_every",
-            "dataset_episodes",
-        )
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")
-        for name in ("bc_steps", "offline_steps", "online_steps", "seed"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name}: must be non-negative, got {getattr(self, name)}")
-        for name in ("gamma_upper", "gamma_lower"):
-            if not 0.0 <= getattr(self, name) < 1.0:
-                raise ConfigError(f"{name}: must be in [0, 1), got {getattr(self, name)}")
-        for name in ("lr", "time_limit_s"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
-        for name in ("cql_alpha", "rnd_weight"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name}: must be non-negative, got {getattr(self, name)}")
+        self.check(
+            at_least_1=("envs", "batch_size", "hidden", "target_every", "upper_period", "replay",
+                        "eval_every", "eval_maps", "checkpoint_every", "dataset_episodes"),
+            non_negative=("bc_steps", "offline_steps", "online_steps", "seed", "cql_alpha",
+                          "rnd_weight"),
+            positive=("lr", "time_limit_s"),
+            unit_open=("gamma_upper", "gamma_lower"),
+            unit=("eps_end",),
+        )  # fmt: skip
         if not (self.eps_start == -1.0 or 0.0 <= self.eps_start <= 1.0):
             raise ConfigError(f"eps_start: must be in [0, 1] or -1, got {self.eps_start}")
-        if not 0.0 <= self.eps_end <= 1.0:
-            raise ConfigError(f"eps_end: must be in [0, 1], got {self.eps_end}")
         return self
 
     @property
@@ -190,38 +237,3 @@ class TrainConfig:
         if self.eps_start >= 0:
             return self.eps_start
         return 0.1 if self.spec.bc else 1.0
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["out"] = None if self.out is None else str(self.out)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "config") -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}")
-        if "method" not in d:
-            raise ConfigError(f"{where}: missing field 'method'")
-        kw = dict(d)
-        if kw.get("out") is not None:
-            kw["out"] = Path(kw["out"])
-        checks: dict[str, type | tuple[type, ...]] = {
-            "int": int,
-            "float": (int, float),
-            "bool": bool,
-            "str": str,
-        }
-        for f in fields(cls):
-            want = checks.get("str" if f.name == "method" else str(f.type))
-            v = kw.get(f.name)
-            bad = want is not None and (
-                not isinstance(v, want) or (f.type != "bool" and isinstance(v, bool))
-            )
-            if f.name in kw and bad:
-                raise ConfigError(f"{where}: field {f.name!r} must be {f.type}, got {v!r}")
-        try:
-            return cls(**kw).validate()
-        except ConfigError as e:
-            raise ConfigError(f"{where}: {e}") from None

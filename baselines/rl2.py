@@ -20,7 +20,7 @@ and an embedding of the agent's cell.
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +33,8 @@ from baselines import checkpoints
 from baselines.features import cells, upper_dim, upper_features
 from baselines.loop import Run
 from baselines.maps import Validation, training_maps
-from baselines.methods import ConfigError
-from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout
+from baselines.methods import ConfigError, ConfigIO
+from benchmark.layouts import Layout, load_layout
 from benchmark.observation import observe
 from benchmark.rules import State, init_state, reset_slots, step
 
@@ -42,7 +42,7 @@ ARCHITECTURE = "baselines.rl2"
 
 
 @dataclass
-class RL2Config:
+class RL2Config(ConfigIO):
     """Train the RL² agent (GRU policy, PPO) on one layout with one seed."""
 
     layout: str = "maze"
@@ -95,58 +95,23 @@ class RL2Config:
     """Hard cap on wall time (the 15-minute budget): past it the run saves and stops."""
 
     def validate(self) -> RL2Config:
-        if self.layout not in LAYOUT_NAMES:
-            raise ConfigError(
-                f"layout: unknown {self.layout!r}; expected one of {', '.join(LAYOUT_NAMES)}"
-            )
-        for name in (
-            "envs",
-            "rollout",
-            "hidden",
-            "epochs",
-            "minibatches",
-            "eval_every",
-            "eval_maps",
-            "checkpoint_every",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")
-        for name in ("iterations", "seed", "bc_steps"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name}: must be non-negative, got {getattr(self, name)}")
-        for name in ("bc_episodes", "dataset_episodes"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name}: must be at least 1, got {getattr(self, name)}")
+        """Raise :class:`ConfigError` naming the first bad field; returns self."""
+        self.check(
+            at_least_1=("envs", "rollout", "hidden", "epochs", "minibatches", "eval_every",
+                        "eval_maps", "checkpoint_every", "bc_episodes", "dataset_episodes"),
+            non_negative=("iterations", "seed", "bc_steps"),
+            positive=("lr", "clip", "time_limit_s", "reward_scale"),
+            unit=("gamma", "lam"),
+        )  # fmt: skip
         if self.envs % self.minibatches:
             raise ConfigError(
                 f"minibatches: must divide envs ({self.envs}), got {self.minibatches}"
             )
-        for name in ("gamma", "lam"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{name}: must be in [0, 1], got {getattr(self, name)}")
-        for name in ("lr", "clip", "time_limit_s", "reward_scale"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
         return self
 
     @property
     def folder(self) -> Path:
         return self.out or Path("checkpoints") / self.layout / "rl2" / f"seed{self.seed}"
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self) | {"out": None if self.out is None else str(self.out), "resume": False}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> RL2Config:
-        unknown = sorted(set(d) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}")
-        try:
-            kw = dict(d)
-            kw["out"] = None if kw.get("out") is None else Path(kw["out"])
-            return cls(**kw).validate()
-        except (ConfigError, TypeError) as e:
-            raise ConfigError(f"{where}: {e}") from None
 
 
 def step_features(layout: Layout, obs: dict[str, np.ndarray]) -> np.ndarray:

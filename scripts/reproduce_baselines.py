@@ -67,8 +67,7 @@ def _done(cfg: Config) -> bool:
     if not path.is_file():
         return False
     config = json.loads(path.read_text())
-    want = cfg.to_dict() | {"resume": False}
-    return bool(config["training"]["complete"]) and config["train"] == want
+    return bool(config["training"]["complete"]) and config["train"] == cfg.to_dict()
 
 
 def _train(cfg: Config) -> tuple[str, float]:
