@@ -14,7 +14,7 @@ from benchmark.generator import Map, generate_map
 from benchmark.layouts import Layout, load_layout
 from benchmark.observation import SlotObserver, observation_space
 from benchmark.render import render_ansi, render_rgb
-from benchmark.rules import State, init_state, reset_slots, single_stepper
+from benchmark.rules import State, reset_slots, single_state, single_stepper
 
 _INT64 = np.int64  # what Discrete.sample() returns
 _SLOT_0 = (0,)
@@ -100,7 +100,7 @@ class RecallGridEnv(gym.Env):
         self._goal = float(self.layout.goal_score)
         self._state: State | None = None
         self._map: Map | None = None
-        self._observer: SlotObserver | None = None
+        self._observer = SlotObserver(self.layout)
         self._step_slot: Callable[[int], tuple] | None = None  # bound to self._state
         self._revealed: list[str] = []
         self._map_seed = -1
@@ -129,16 +129,12 @@ class RecallGridEnv(gym.Env):
         self._map_seed = int(m.seed)
         if self._state is None or self._state_lent:
             # A fresh state: a caller may keep the last episode's ``env.state``.
-            self._state = init_state(self.layout, [m])
-            self._step_slot = single_stepper(self._state)
+            self._state = single_state(self.layout, m)
+            self._step_slot = single_stepper(self._state, self._observer.record)
             self._state_lent = False
         else:  # a state nobody else has seen: started over in place, its stepper still bound
             reset_slots(self._state, _SLOT_0, (m,))
-        if self._observer is None:
-            self._observer = SlotObserver(self._state, 0)
-            obs = self._observer.observe()
-        else:
-            obs = self._observer.reset(self._state, 0)
+        obs = self._observer.reset(self._state, 0)
         self._revealed = []
         info = {
             "inventory": 0.0,
@@ -158,19 +154,9 @@ class RecallGridEnv(gym.Env):
         step_slot = self._step_slot
         if step_slot is None:
             raise ResetNeeded("call reset() before step()")
-        (
-            status,
-            reward,
-            terminated,
-            truncated,
-            picked,
-            revealed,
-            recalled,
-            pos,
-            steps,
-            recalls,
-            inventory,
-        ) = step_slot(action)
+        status, reward, terminated, truncated, picked, revealed, steps, recalls, inventory = (
+            step_slot(action)
+        )
         if status:
             if status == 2:
                 raise RuntimeError("the episode has ended: call reset() before step()")
@@ -178,7 +164,7 @@ class RecallGridEnv(gym.Env):
         if revealed:
             known = self._state.known[0]  # type: ignore[union-attr]
             self._revealed = [ITEM_TYPES[k] for k in range(len(known)) if known[k]]
-        obs = self._observer.step(pos, steps, picked, recalled, inventory)  # type: ignore[union-attr]
+        obs = self._observer.observe()  # the step updated its record
         info = {
             "inventory": inventory,
             "revealed": self._revealed.copy(),
@@ -194,12 +180,13 @@ class RecallGridEnv(gym.Env):
         self._state_lent = True  # a copy (copy.copy too) may share the state from here on
         d = self.__dict__.copy()
         d["_step_slot"] = None  # a compiled entry point: rebound on unpickling
+        d["_observer"] = self._observer.copy()  # a copy's observations are its own
         return d
 
     def __setstate__(self, d: dict[str, Any]) -> None:
         self.__dict__.update(d)
         if self._state is not None:
-            self._step_slot = single_stepper(self._state)
+            self._step_slot = single_stepper(self._state, self._observer.record)
 
     def render(self) -> str | np.ndarray | None:
         if self.render_mode == "ansi":

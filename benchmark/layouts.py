@@ -23,7 +23,7 @@ from benchmark.constants import (
     START,
     WALL,
 )
-from benchmark.values import PROCESS_PARAMS, PROCESSES
+from benchmark.values import PROCESS_PARAMS, PROCESSES, ProcessSet
 
 LAYOUT_NAMES = ("maze", "no_walls", "cross", "unbalanced_cross")
 VALUE_SCHEMES = ("standard", "unbalanced")
@@ -107,6 +107,11 @@ class Layout:
     def process_params(self, process: str) -> dict[str, float]:
         """The parameters of one value process, without the prefix."""
         return {p: self.params[f"{process}.{p}"] for p in PROCESS_PARAMS[process]}
+
+    @cached_property
+    def value_processes(self) -> ProcessSet:
+        """The layout's processes (in ``processes`` order) with their parameters."""
+        return ProcessSet.of({p: self.process_params(p) for p in self.processes})
 
 
 def _fmt_number(x: float) -> str:

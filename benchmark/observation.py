@@ -104,81 +104,47 @@ def _record_dtype(space: spaces.Dict) -> np.dtype:
 
 
 class SlotObserver:
-    """Observations of one slot, step after step, updating only what a step changed.
+    """Observations of one slot, step after step, as fresh arrays of one C record.
 
-    The current observation is one C record in a ``bytearray``, which :func:`observe` fills at
-    each reset and :meth:`step` updates in place (position and steps; items, known types and
-    values and inventory after a pickup or a recall). Every observation returned is a dict of
-    views of a fresh copy of that record: one allocation a step, twelve arrays with the keys,
-    dtypes, shapes and values of :func:`observe`, and no memory shared with any other
-    observation (gymnasium requires that).
+    The current observation is one record in a ``bytearray``: :meth:`reset` fills it from
+    :func:`observe`, and the single env's compiled step keeps it in step through :attr:`record`
+    (see :func:`benchmark.rules.single_stepper`). Every observation returned is a dict of views
+    of a fresh copy of that record: one allocation a step, twelve arrays with the keys, dtypes,
+    shapes and values of :func:`observe`, and no memory shared with any other observation
+    (gymnasium requires that).
     """
 
-    def __init__(self, state: State, index: int = 0) -> None:
-        self._dtype = _record_dtype(observation_space(state.layout))
+    def __init__(self, layout: Layout) -> None:
+        self._dtype = _record_dtype(observation_space(layout))
         self._bytes = bytearray(self._dtype.itemsize)
         self._bind()
-        self.reset(state, index)
 
     def _bind(self) -> None:
-        fields = self._dtype.fields
-        assert fields is not None
-        for k in ("position", "steps", "inventory", "known_values"):
-            assert fields[k][0].base.itemsize == 8 and fields[k][1] % 8 == 0, k
-        self._record = np.ndarray((), self._dtype, self._bytes)
+        self.record = np.ndarray((1,), self._dtype, self._bytes)  # the current observation
         self._views = operator.itemgetter(*OBS_KEYS)
-        # Scalar writes through memoryviews cost half of numpy's item assignment.
-        wide = memoryview(self._bytes)[: self._dtype.itemsize // 8 * 8]  # the 8-byte fields
-        self._i64, self._f64 = wide.cast("q"), wide.cast("d")
-        self._row = fields["position"][1] // 8  # index of the row in _i64, the column follows
-        self._step_at = fields["steps"][1] // 8
-        self._inv_at = fields["inventory"][1] // 8
-        self._kv_at = fields["known_values"][1] // 8
-        self._present_at = fields["items_present"][1]
-        self._kt_at = fields["known_types"][1]
-        n = self._dtype["items_present"].shape[0]
-        self._all_present = slice(self._present_at, self._present_at + n), b"\x01" * n
+        self._fields = self._views(self.record[0])  # views of the record's fields, to write
+
+    def copy(self) -> SlotObserver:
+        """An observer of its own, at the same observation."""
+        out = SlotObserver.__new__(SlotObserver)
+        out.__setstate__({"dtype": self._dtype, "bytes": self._bytes.copy()})
+        return out
 
     def __getstate__(self) -> dict:
-        return {"dtype": self._dtype, "bytes": self._bytes, "state": self._state, "b": self._b}
+        return {"dtype": self._dtype, "bytes": self._bytes}
 
     def __setstate__(self, d: dict) -> None:
         self._dtype, self._bytes = d["dtype"], d["bytes"]
-        self._state, self._b, self._cols = d["state"], d["b"], d["state"].layout.board.cols
         self._bind()
 
     def reset(self, state: State, index: int = 0) -> dict[str, np.ndarray]:
         """Start over from slot ``index`` of ``state`` (a new episode); its first observation."""
-        self._state, self._b, self._cols = state, index, state.layout.board.cols
-        for k, v in observe(state, index).items():
-            self._record[k] = v
+        for field, v in zip(self._fields, self._views(observe(state, index)), strict=True):
+            field[...] = v
         return self.observe()
 
     def observe(self) -> dict[str, np.ndarray]:
         """The current observation, as fresh arrays."""
-        fresh = np.ndarray((), self._dtype, self._bytes.copy())
-        return dict(zip(OBS_KEYS, self._views(fresh), strict=True))
-
-    def step(
-        self, pos: int, steps: int, picked: int, recalled: bool, inventory: float
-    ) -> dict[str, np.ndarray]:
-        """The observation after a step of :func:`benchmark.rules.step` that left the agent at
-        cell ``pos`` after ``steps`` steps with ``inventory``, having picked up item ``picked``
-        (-1 for none) or ``recalled``."""
-        i64 = self._i64
-        i64[self._row], i64[self._row + 1] = divmod(pos, self._cols)
-        i64[self._step_at] = steps
-        if picked >= 0:
-            s, b = self._state, self._b
-            t = int(s.item_types[b, picked])
-            self._bytes[self._present_at + picked] = 0
-            self._bytes[self._kt_at + t] = 1
-            self._f64[self._kv_at + t] = s.values[b, t]
-            self._f64[self._inv_at] = inventory
-        elif recalled:
-            where, ones = self._all_present
-            self._bytes[where] = ones
-            self._f64[self._inv_at] = inventory
         (
             position,
             start,
@@ -189,9 +155,9 @@ class SlotObserver:
             known_types,
             known_values,
             history,
-            inv,
+            inventory,
             goal,
-            steps_,
+            steps,
         ) = self._views(np.ndarray((), self._dtype, self._bytes.copy()))
         return {
             "position": position,
@@ -203,7 +169,7 @@ class SlotObserver:
             "known_types": known_types,
             "known_values": known_values,
             "history": history,
-            "inventory": inv,
+            "inventory": inventory,
             "goal": goal,
-            "steps": steps_,
+            "steps": steps,
         }

@@ -35,26 +35,26 @@ RECALL = 4
 
 # Per-slot scalars live in one record array and a step's outputs in another, so that the
 # compiled kernel takes few arguments: its call overhead, not its work, bounds a single env.
-SLOT_DTYPE = np.dtype(
-    [
-        ("seed", np.int64),  # map seed
-        ("pos", np.int64),  # agent cell
-        ("start", np.int64),  # initial cell (recall target)
-        ("steps", np.int64),  # steps taken, recalls included
-        ("recalls", np.int64),
-        ("inventory", np.float64),  # sum of the values of collected items
-        ("done", np.bool_),  # terminated or truncated
-    ]
-)
-TRANSITION_DTYPE = np.dtype(
-    [
-        ("reward", np.float64),
-        ("terminated", np.bool_),  # goal score reached
-        ("truncated", np.bool_),  # horizon reached without the goal
-        ("picked", np.int64),  # item index picked up this step, -1 for none
-        ("revealed", np.bool_),  # the pickup revealed a type for the first time
-    ]
-)
+SLOT_FIELDS = [
+    ("seed", np.int64),  # map seed
+    ("pos", np.int64),  # agent cell
+    ("start", np.int64),  # initial cell (recall target)
+    ("steps", np.int64),  # steps taken, recalls included
+    ("recalls", np.int64),
+    ("inventory", np.float64),  # sum of the values of collected items
+    ("done", np.bool_),  # terminated or truncated
+]
+TRANSITION_FIELDS = [
+    ("reward", np.float64),
+    ("terminated", np.bool_),  # goal score reached
+    ("truncated", np.bool_),  # horizon reached without the goal
+    ("picked", np.int64),  # item index picked up this step, -1 for none
+    ("revealed", np.bool_),  # the pickup revealed a type for the first time
+]
+# Aligned, so that a single env's record, which starts with these fields, has them at the same
+# offsets (see single_state).
+SLOT_DTYPE = np.dtype(SLOT_FIELDS, align=True)
+TRANSITION_DTYPE = np.dtype(TRANSITION_FIELDS)
 
 
 @dataclass
@@ -71,6 +71,9 @@ class State:
     known: np.ndarray  # (B, NUM_TYPES) bool: type's current value revealed
     values: np.ndarray  # (B, NUM_TYPES) float64: hidden current values
     history: np.ndarray  # (B, NUM_TYPES, H) float64: visible past values, oldest first
+    # A single env's state (see single_state) keeps slots, cell_item, item_types, present, known
+    # and values as views of this one (1,) record, which its compiled step takes; else None.
+    record: np.ndarray | None = None
 
     seed = property(lambda self: self.slots["seed"])  # (B,) int64
     pos = property(lambda self: self.slots["pos"])  # (B,) int64
@@ -85,13 +88,27 @@ class State:
         return len(self.slots)
 
     def copy(self) -> State:
-        """An independent snapshot (the layout and move table are shared, being immutable)."""
+        """An independent snapshot, as plain arrays (the layout and move table are shared, being
+        immutable)."""
         kw: dict[str, Any] = {
             f.name: (v.copy() if isinstance(v, np.ndarray) and f.name != "move" else v)
             for f in fields(self)
             for v in (getattr(self, f.name),)
         }
+        kw["record"] = None
         return State(**kw)
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = self.__dict__.copy()
+        if self.record is not None:  # pickled arrays lose their views: rebuilt on unpickling
+            for k in _RECORD_VIEWS:
+                del d[k]
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
+        if self.record is not None:
+            self.__dict__.update(_record_views(self.record))
 
 
 def init_state(layout: Layout, maps: Sequence[Map]) -> State:
@@ -170,32 +187,82 @@ def step(state: State, actions: np.ndarray) -> np.ndarray:
     return out
 
 
-def single_stepper(state: State) -> Callable[[int], tuple]:
-    """A function stepping a batch of one with one action, for a single env's hot loop.
+def single_state(layout: Layout, m: Map) -> State:
+    """A fresh batch of one on map ``m``, as :func:`init_state` gives, whose per-slot arrays
+    are views of one record (``State.record``), so that :func:`single_stepper` hands the compiled
+    kernel one array instead of nine: the single env's hot loop is bound by that call."""
+    board = layout.board
+    n, cells = board.num_items, board.num_cells
+    record = np.zeros(
+        1,
+        np.dtype(
+            [
+                *SLOT_FIELDS,  # at SLOT_DTYPE's offsets
+                *TRANSITION_FIELDS,  # the step's outputs
+                ("goal", np.float64),
+                ("horizon", np.int64),
+                ("cols", np.int64),
+                ("action", np.int64, (1,)),
+                ("move", np.int64, (cells, 4)),
+                ("cell_item", np.int64, (cells,)),
+                ("item_types", np.int64, (n,)),
+                ("present", np.uint8, (n,)),  # numba's records hold no bool arrays: viewed as bool
+                ("known", np.uint8, (NUM_TYPES,)),
+                ("values", np.float64, (NUM_TYPES,)),
+            ],
+            align=True,
+        ),
+    )
+    record["goal"], record["horizon"] = layout.goal_score, layout.horizon
+    record["cols"] = board.cols
+    record["move"] = board.move
+    state = State(
+        layout=layout,
+        move=board.move,
+        item_cells=np.zeros((1, n), np.int64),
+        history=np.zeros((1, NUM_TYPES, layout.history_length), np.float64),
+        record=record,
+        **_record_views(record),
+    )
+    reset_slots(state, (0,), (m,))
+    return state
+
+
+_RECORD_VIEWS = ("slots", "cell_item", "item_types", "present", "known", "values")
+
+
+def _record_views(record: np.ndarray) -> dict[str, np.ndarray]:
+    return {
+        "slots": np.ndarray((1,), SLOT_DTYPE, record.view(np.uint8)),  # its first fields
+        "cell_item": record["cell_item"],
+        "item_types": record["item_types"],
+        "present": record["present"].view(np.bool_),
+        "known": record["known"].view(np.bool_),
+        "values": record["values"],
+    }
+
+
+def single_stepper(state: State, view: np.ndarray) -> Callable[[int], tuple]:
+    """A function stepping a :func:`single_state` with one action, for a single env's hot loop.
 
     ``f(action)`` runs the compiled kernel of :func:`step` and returns ``(status, reward,
-    terminated, truncated, picked, revealed, recalled, pos, steps, recalls, inventory)`` as
-    Python scalars, the last four after the step. ``status`` is 0 for a step taken, 1 for an
-    action outside 0-4 and 2 for an episode already ended; both leave the state untouched.
-    ``action`` must be an ``int`` or ``np.int64`` in the int64 range.
+    terminated, truncated, picked, revealed, steps, recalls, inventory)`` as Python scalars, the
+    last three after the step. ``status`` is 0 for a step taken, 1 for an action outside 0-4 and
+    2 for an episode already ended; both leave the state untouched. ``action`` must be an
+    ``int`` or ``np.int64`` in the int64 range.
 
-    The compiled entry point is called directly with the state's arrays bound once here, which
-    skips numba's per-call type dispatch (half the cost of a call). The arrays must therefore not
-    be replaced in ``state`` afterwards; writing into them (as :func:`reset_slots` does) is fine.
+    ``view`` is a (1,) record the kernel keeps in step with what the agent sees of the slot: its
+    fields ``position`` (row, col), ``steps``, ``items_present``, ``known_types``,
+    ``known_values`` (the value of each type once known) and ``inventory``, which the single env's
+    observation record has (:class:`benchmark.observation.SlotObserver`); it is not read.
+
+    The compiled entry point is called directly with its arrays bound once here, which skips
+    numba's per-call type dispatch (half the cost of a call).
     """
-    if len(state.slots) != 1:
-        raise ValueError(f"single_stepper needs a batch of one, got {len(state.slots)}")
-    arrays = (
-        state.move,
-        state.slots,
-        state.cell_item,
-        state.item_types,
-        state.present,
-        state.known,
-        state.values,
-        np.zeros(1, np.int64),  # the action, written by the kernel
-        np.empty(1, TRANSITION_DTYPE),
-    )
+    record = state.record
+    if record is None:
+        raise ValueError("single_stepper needs a state made by single_state")
+    arrays = (record, view)
     # numba.typeof of a record array takes ~40 us, so entry points are looked up by what
     # determines an array's numba type: dtype, ndim, layout, writability and alignment.
     key = tuple(
@@ -211,28 +278,9 @@ def single_stepper(state: State) -> Callable[[int], tuple]:
     )
     entry = _ENTRY_POINTS.get(key)
     if entry is None:
-        move, slots, cell_item, item_types, present, known, values, actions, out = map(
-            numba.typeof, arrays
-        )
-        i64, f64 = numba.int64, numba.float64
-        sig = (move, f64, i64, slots, cell_item, item_types, present, known, values, actions, out)
-        entry = _ENTRY_POINTS[key] = _step_one_kernel.compile((*sig, i64))
-    move, slots, cell_item, item_types, present, known, values, actions, out = arrays
-    goal, horizon = float(state.layout.goal_score), int(state.layout.horizon)
-    return functools.partial(
-        entry,
-        move,
-        goal,
-        horizon,
-        slots,
-        cell_item,
-        item_types,
-        present,
-        known,
-        values,
-        actions,
-        out,
-    )
+        sig = (numba.typeof(record), numba.typeof(view), numba.int64)
+        entry = _ENTRY_POINTS[key] = _step_one_kernel.compile(sig)
+    return functools.partial(entry, record, view)
 
 
 _ENTRY_POINTS: dict[tuple, Callable] = {}
@@ -291,44 +339,52 @@ def _step_kernel(
 
 
 @numba.njit(cache=True)
-def _step_one_kernel(
-    move, goal, horizon, slots, cell_item, item_types, present, known, values, actions, out, a
-):
-    # A batch of one through the batched kernel itself, so that the rules stay in one place.
-    slot = slots[0]
-    o = out[0]
-    status = 2 if slot.done else 0
+def _step_one_kernel(record, view, a):
+    # A batch of one through the batched kernel itself, so that the rules stay in one place;
+    # the record's fields stand for the slot and the step's outputs (out), its arrays for rows.
+    r = record[0]
+    status = 2 if r.done else 0
     if status == 0:
-        actions[0] = a
-        if (
-            _step_kernel(
-                move,
-                goal,
-                horizon,
-                actions,
-                slots,
-                cell_item,
-                item_types,
-                present,
-                known,
-                values,
-                out,
-            )
-            >= 0
-        ):
+        r.action[0] = a
+        n, t, cells = r.item_types.shape[0], r.known.shape[0], r.cell_item.shape[0]
+        bad = _step_kernel(
+            r.move,
+            r.goal,
+            r.horizon,
+            r.action,
+            record,
+            r.cell_item.reshape((1, cells)),
+            r.item_types.reshape((1, n)),
+            r.present.reshape((1, n)),
+            r.known.reshape((1, t)),
+            r.values.reshape((1, t)),
+            record,
+        )
+        if bad >= 0:
             status = 1
     if status:
-        o.reward, o.terminated, o.truncated, o.picked, o.revealed = 0.0, False, False, -1, False
+        r.reward, r.terminated, r.truncated, r.picked, r.revealed = 0.0, False, False, -1, False
+    else:
+        v = view[0]
+        v.position[0], v.position[1] = r.pos // r.cols, r.pos % r.cols
+        v.steps[0] = r.steps
+        if r.picked >= 0:
+            k = r.item_types[r.picked]
+            v.items_present[r.picked] = 0
+            v.known_types[k] = 1
+            v.known_values[k] = r.values[k]
+            v.inventory[0] = r.inventory
+        elif a == RECALL:
+            v.items_present[:] = 1
+            v.inventory[0] = r.inventory
     return (
         status,
-        o.reward,
-        o.terminated,
-        o.truncated,
-        o.picked,
-        o.revealed,
-        status == 0 and a == RECALL,
-        slot.pos,
-        slot.steps,
-        slot.recalls,
-        slot.inventory,
+        r.reward,
+        r.terminated,
+        r.truncated,
+        r.picked,
+        r.revealed,
+        r.steps,
+        r.recalls,
+        r.inventory,
     )

@@ -13,6 +13,10 @@ are the visible history (oldest first) and ``x_H`` is the hidden current value.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numba
 import numpy as np
 
 from benchmark.constants import VALUE_LIMIT, VALUE_QUANTUM
@@ -26,50 +30,133 @@ PROCESS_PARAMS: dict[str, tuple[str, ...]] = {
 }
 
 
-def sample_sequence(
-    rng: np.random.Generator, process: str, level: float, params: dict[str, float], length: int
-) -> np.ndarray:
-    """A sequence of ``length`` values from one process, clipped to ``VALUE_LIMIT`` and
-    quantised (see ``VALUE_QUANTUM``)."""
-    if process not in PROCESSES:
-        raise ValueError(f"unknown value process {process!r} (expected one of {PROCESSES})")
-    eps = rng.standard_normal(length)
-    if process != "merton":
-        return process_values(process, level, params, eps)
-    n_jumps = rng.poisson(params["lambda"], length)
-    return process_values(process, level, params, eps, n_jumps, rng.standard_normal(length))
+@dataclass(frozen=True, eq=False)
+class ProcessSet:
+    """Some of the four processes with their parameters, as per-process coefficients, so that
+    :func:`process_values` computes rows of different processes in one pass."""
+
+    names: tuple[str, ...]
+    sigma: np.ndarray  # (P,)
+    drift: np.ndarray  # (P,) mu - sigma^2 / 2 of the log-increment; 0 for the normal processes
+    cumulative: np.ndarray  # (P,) bool: increments add up (all but pure_normal)
+    multiplicative: np.ndarray  # (P,) bool: gbm and merton
+    merton: int  # index of merton in names, -1 if absent
+    jump_mu: float
+    jump_sigma: float
+    jump_rate: float  # lambda
+
+    @classmethod
+    def of(cls, params: Mapping[str, Mapping[str, float]]) -> ProcessSet:
+        """From ``{process name: {parameter: value}}``, in that order."""
+        names = tuple(params)
+        for name in names:
+            if name not in PROCESSES:
+                raise ValueError(f"unknown value process {name!r} (expected one of {PROCESSES})")
+        mult = [n in ("gbm", "merton") for n in names]
+        # mu - sigma^2 / 2 as a Python float: the same double as the formula written out gives.
+        drift = [
+            p["mu"] - 0.5 * p["sigma"] ** 2 if m else 0.0
+            for p, m in zip(params.values(), mult, strict=True)
+        ]
+        jumps = params.get("merton", {})
+        return cls(
+            names=names,
+            sigma=np.array([p["sigma"] for p in params.values()], np.float64),
+            drift=np.array(drift, np.float64),
+            cumulative=np.array([n != "pure_normal" for n in names]),
+            multiplicative=np.array(mult),
+            merton=names.index("merton") if "merton" in names else -1,
+            jump_mu=float(jumps.get("jump_mu", 0.0)),
+            jump_sigma=float(jumps.get("jump_sigma", 0.0)),
+            jump_rate=float(jumps.get("lambda", 0.0)),
+        )
 
 
 def process_values(
-    process: str,
-    level: float | np.ndarray,
-    params: dict[str, float],
+    processes: ProcessSet,
+    which: np.ndarray,
+    level: np.ndarray,
     eps: np.ndarray,
     n_jumps: np.ndarray | None = None,
     z: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The values of ``process`` from its draws, along the last axis (any leading axes are
-    independent sequences, ``level`` broadcasting against them): ``eps`` the standard normals,
-    and for ``merton`` the jump counts and the standard normals of their sizes. Clipped to
-    ``VALUE_LIMIT`` and quantised. :func:`sample_sequence` and the batched map generator both
-    compute values here, so the formulas exist once."""
-    sigma = params["sigma"]
-    if process == "pure_normal":
-        x = level + sigma * eps
-    elif process == "progressive_normal":
-        x = level + np.cumsum(sigma * eps, axis=-1)
-    elif process == "gbm":
-        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps, axis=-1))
-    elif process == "merton":
-        assert n_jumps is not None and z is not None
-        # The sum of N i.i.d. N(mu_J, sigma_J) jumps is N(N mu_J, sqrt(N) sigma_J).
-        jumps = n_jumps * params["jump_mu"] + np.sqrt(n_jumps) * params["jump_sigma"] * z
-        x = level * np.exp(np.cumsum(params["mu"] - 0.5 * sigma**2 + sigma * eps + jumps, axis=-1))
-    else:
-        raise ValueError(f"unknown value process {process!r} (expected one of {PROCESSES})")
-    return quantise(np.clip(x, -VALUE_LIMIT, VALUE_LIMIT))
+    """(rows, L) sequences, row ``r`` of process ``processes.names[which[r]]`` from level
+    ``level[r]`` and its draws: ``eps`` the standard normals, and for merton rows the jump counts
+    ``n_jumps`` and the standard normals ``z`` of their sizes. Clipped to ``VALUE_LIMIT`` and
+    quantised. The only place the formulas are written: the map generator and
+    :func:`sample_sequence` call it, and a row is the same to the bit whatever rows share its
+    call. The arithmetic is compiled, except ``exp``, which stays numpy's, so that every value is
+    the one the formulas give in numpy."""
+    rows, length = eps.shape
+    if n_jumps is None or z is None:
+        n_jumps, z = np.zeros((rows, length), np.int64), np.zeros((rows, length))
+    x = np.empty((rows, length))
+    mult = processes.multiplicative[which]
+    logs = np.empty((int(mult.sum()), length))
+    p = processes
+    _values_before_exp(which, level, p.sigma, p.drift, p.cumulative, p.multiplicative,
+                       p.jump_mu, p.jump_sigma, eps, n_jumps, z, x, logs)  # fmt: skip
+    _values_after_exp(which, level, p.multiplicative, np.exp(logs), x)
+    return x
+
+
+@numba.njit(cache=True)
+def _values_before_exp(
+    which, level, sigma, drift, cumulative, multiplicative, jump_mu, jump_sigma, eps, n_jumps, z,
+    x, logs,
+):  # fmt: skip
+    # The normal processes' values go to x; the log-values of gbm and merton rows, in row order,
+    # to logs. Each operation in the order the formulas give it, with no fused multiply-adds.
+    m = 0
+    for r in range(eps.shape[0]):
+        p = which[r]
+        acc = 0.0
+        for k in range(eps.shape[1]):
+            inc = sigma[p] * eps[r, k]
+            if multiplicative[p]:
+                # log(x_k / x_{k-1}) = mu - sigma^2/2 + sigma eps + sum of N ~ N(mu_J, sigma_J):
+                # that sum is N(N mu_J, sqrt(N) sigma_J), and exactly 0 without jumps.
+                n = n_jumps[r, k]
+                g = (drift[p] + inc) + (n * jump_mu + (np.sqrt(n) * jump_sigma) * z[r, k])
+                acc = g if k == 0 else acc + g
+                logs[m, k] = acc
+            elif cumulative[p]:
+                acc = inc if k == 0 else acc + inc
+                x[r, k] = level[r] + acc
+            else:
+                x[r, k] = level[r] + inc
+        if multiplicative[p]:
+            m += 1
+
+
+@numba.njit(cache=True)
+def _values_after_exp(which, level, multiplicative, exp_logs, x):
+    m = 0
+    for r in range(x.shape[0]):
+        if multiplicative[which[r]]:
+            for k in range(x.shape[1]):
+                x[r, k] = level[r] * exp_logs[m, k]
+            m += 1
+        for k in range(x.shape[1]):
+            v = min(max(x[r, k], -VALUE_LIMIT), VALUE_LIMIT)
+            x[r, k] = np.rint(v * VALUE_QUANTUM) / VALUE_QUANTUM  # quantise()
+
+
+def sample_sequence(
+    rng: np.random.Generator, process: str, level: float, params: dict[str, float], length: int
+) -> np.ndarray:
+    """A sequence of ``length`` values from one process, clipped to ``VALUE_LIMIT`` and
+    quantised (see ``VALUE_QUANTUM``): ``length`` standard normals, and for merton then
+    ``length`` Poisson jump counts and ``length`` standard normals for their sizes."""
+    processes = ProcessSet.of({process: params})
+    eps = rng.standard_normal((1, length))
+    row, lv = np.zeros(1, np.int64), np.array([float(level)])
+    if process != "merton":
+        return process_values(processes, row, lv, eps)[0]
+    n_jumps = rng.poisson(params["lambda"], (1, length))
+    return process_values(processes, row, lv, eps, n_jumps, rng.standard_normal((1, length)))[0]
 
 
 def quantise(x: np.ndarray | float) -> np.ndarray:
     """Round to the nearest multiple of ``1 / VALUE_QUANTUM``."""
-    return np.round(np.asarray(x, dtype=np.float64) * VALUE_QUANTUM) / VALUE_QUANTUM
+    return np.rint(np.asarray(x, dtype=np.float64) * VALUE_QUANTUM) / VALUE_QUANTUM  # half to even

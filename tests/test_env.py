@@ -252,6 +252,13 @@ def test_pickled_env__continues_the_same_episode():
         _assert_same_obs(o2, o1)
         if te1 or tr1:
             break
+    # The clone's state is still the one its compiled step and reset write (views of one record).
+    for e in (env, clone):
+        e.reset(seed=9)
+        for a in (0, 3, 3, 1, 4, 2):
+            e.step(a)
+    assert np.array_equal(clone.state.slots, env.state.slots)
+    assert np.array_equal(clone.state.present, env.state.present)
 
 
 def _episodes(env, peek: bool, n: int = 600):
@@ -299,3 +306,5 @@ def test_reset__a_kept_state_or_copy_keeps_its_episode():
     env.reset(seed=5)
     assert np.array_equal(clone.state.slots, before.slots)
     assert np.array_equal(clone.state.values, before.values)
+    obs = clone.step(1)[0]  # the copy's own observations, of its own episode
+    _assert_same_obs(obs, observe(clone.state, 0))

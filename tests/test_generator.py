@@ -14,8 +14,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
+from benchmark.constants import VALUE_LIMIT, VALUE_QUANTUM
 from benchmark.generator import Map, generate_map
 from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout, parse_layout
+from benchmark.values import process_values
 from tests.conftest import TINY
 
 SEEDS = [*range(500), 2**31 - 1, 2**32 - 1, 2**32, 2**62 - 1, 2**63, 2**64 - 1, 2**64, 2**100]
@@ -126,3 +128,28 @@ def test_generate_map__numpy_integer_seeds_and_a_copied_layout():
     assert generate_map(layout, np.uint64(12345)).seed == 12345
     for other in (pickle.loads(pickle.dumps(layout)), copy.deepcopy(layout)):
         assert generate_map(other, 12345) == m
+
+
+def test_process_values__a_row_is_the_same_alone_or_among_others():
+    # The batched generator computes every (map, type) row in one call; the formulas must not
+    # depend on the company a row keeps.
+    layout = load_layout("no_walls")
+    processes = layout.value_processes
+    rng = np.random.default_rng(7)
+    rows, length = 40, 11
+    which = rng.integers(len(processes.names), size=rows)
+    level = rng.uniform(5, 40, rows)
+    eps = rng.standard_normal((rows, length))
+    n_jumps = np.where(which[:, None] == processes.merton, rng.poisson(0.5, (rows, length)), 0)
+    z = np.where(which[:, None] == processes.merton, rng.standard_normal((rows, length)), 0.0)
+    together = process_values(processes, which, level, eps, n_jumps, z)
+    for r in range(rows):
+        s = slice(r, r + 1)
+        alone = process_values(processes, which[s], level[s], eps[s], n_jumps[s], z[s])
+        assert np.array_equal(alone[0], together[r])
+    assert np.all(together * VALUE_QUANTUM == np.round(together * VALUE_QUANTUM))  # quantised
+    assert np.all(np.abs(together) <= VALUE_LIMIT)
+    pure = which == processes.names.index("pure_normal")  # x = level + sigma * eps, written out
+    sigma = layout.process_params("pure_normal")["sigma"]
+    expected = np.round((level[pure, None] + sigma * eps[pure]) * VALUE_QUANTUM) / VALUE_QUANTUM
+    assert np.array_equal(together[pure], expected)

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from benchmark.constants import Action
 from benchmark.generator import generate_map
 from benchmark.layouts import load_layout
-from benchmark.observation import observe
-from benchmark.rules import init_state, single_stepper, step
+from benchmark.observation import SlotObserver, observe
+from benchmark.rules import init_state, single_state, single_stepper, step
 from tests.conftest import make_map
 
 U, D, L, R, RECALL = (int(a) for a in Action)
@@ -148,10 +148,12 @@ def test_property__batched_core_agrees_with_single_slots(name, seeds, action_see
 def test_property__single_stepper_is_step_on_a_batch_of_one(name, seed, actions):
     layout = load_layout(name)
     m = generate_map(layout, seed)
-    fast, ref = init_state(layout, [m]), init_state(layout, [m])
-    f = single_stepper(fast)
+    fast, ref = single_state(layout, m), init_state(layout, [m])
+    observer = SlotObserver(layout)
+    observer.reset(fast)
+    f = single_stepper(fast, observer.record)
     for a in actions:
-        status, reward, term, trunc, picked, revealed, recalled, pos, steps, recalls, inv = f(a)
+        status, reward, term, trunc, picked, revealed, steps, recalls, inv = f(a)
         if ref.done[0]:
             assert status == 2
         elif not 0 <= a <= 4:
@@ -162,16 +164,18 @@ def test_property__single_stepper_is_step_on_a_batch_of_one(name, seed, actions)
             assert status == 0
             t = step(ref, np.array([a]))[0]
             assert (reward, term, trunc, picked, revealed) == t.item()
-            assert recalled == (a == RECALL)
         s = ref.slots[0]
-        assert (pos, steps, recalls, inv) == (s["pos"], s["steps"], s["recalls"], s["inventory"])
+        assert (steps, recalls, inv) == (s["steps"], s["recalls"], s["inventory"])
+        for k, v in observe(ref, 0).items():  # the kernel keeps the observation in step
+            assert np.array_equal(observer.observe()[k], v), k
         assert np.array_equal(fast.slots, ref.slots)
         assert np.array_equal(fast.present, ref.present) and np.array_equal(fast.known, ref.known)
 
 
-def test_single_stepper__needs_a_batch_of_one(tiny):
-    with pytest.raises(ValueError, match="batch of one"):
-        single_stepper(init_state(tiny, [make_map(tiny, [3, 4, 0, 0, 0])] * 2))
+def test_single_stepper__needs_a_single_state(tiny):
+    observer = SlotObserver(tiny)
+    with pytest.raises(ValueError, match="single_state"):
+        single_stepper(init_state(tiny, [make_map(tiny, [3, 4, 0, 0, 0])]), observer.record)
 
 
 def test_observe__positions_are_row_col_of_the_cells(tiny):
