@@ -117,7 +117,7 @@ def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map
     if not layout.random_item_values:
         rngs = [np.random.Generator(np.random.PCG64(FIXED_VALUE_SEED)) for _ in seeds]
     procs, levels, seqs, attempts = _draw_values(layout, rngs, seeds)
-    global_procs = np.array([PROCESSES.index(p) for p in layout.processes], np.int64)[procs]
+    global_procs = layout.value_processes.ids[procs]
     h = layout.history_length
     values = seqs[:, :, h].copy()
     for arr in (seqs, values, levels):
@@ -162,6 +162,7 @@ def _draw_values(
     unbalanced = layout.value_scheme == "unbalanced"
     types, goal = layout.board.item_types, layout.goal_score
     present = np.unique(types) if unbalanced else types
+    counts = np.bincount(types, minlength=n_types).astype(np.float64)  # items of each type
     n_maps = len(rngs)
     procs_out = np.empty((n_maps, n_types), np.int64)
     levels_out = np.empty((n_maps, n_types))
@@ -208,11 +209,14 @@ def _draw_values(
         if unbalanced:
             at_k = np.arange(k)
             values[at_k, jackpot] = quantise(jackpot_u)
-            others = np.where(types != jackpot[:, None], values[:, types], 0.0).sum(axis=1)
-            feasible = (values[at_k, jackpot] >= goal) & (goal > others)
-            feasible &= values[:, types].sum(axis=1) >= goal
+            total = values @ counts
+            best = values[at_k, jackpot]
+            others = total - counts[jackpot] * best  # the items of all other types
+            feasible = (best >= goal) & (goal > others) & (total >= goal)
         else:
-            feasible = values[:, types].sum(axis=1) >= goal
+            feasible = values @ counts >= goal
+        if attempt == 1 and feasible.all():  # the usual case: every first draw is the map's
+            return procs, levels, seqs, np.ones(n_maps, np.int64)
         done = pending[feasible]
         procs_out[done], levels_out[done], seqs_out[done] = (
             procs[feasible],

@@ -36,6 +36,7 @@ class ProcessSet:
     :func:`process_values` computes rows of different processes in one pass."""
 
     names: tuple[str, ...]
+    ids: np.ndarray  # (P,) int64: each process's index in PROCESSES
     sigma: np.ndarray  # (P,)
     drift: np.ndarray  # (P,) mu - sigma^2 / 2 of the log-increment; 0 for the normal processes
     cumulative: np.ndarray  # (P,) bool: increments add up (all but pure_normal)
@@ -61,6 +62,7 @@ class ProcessSet:
         jumps = params.get("merton", {})
         return cls(
             names=names,
+            ids=np.array([PROCESSES.index(n) for n in names], np.int64),
             sigma=np.array([p["sigma"] for p in params.values()], np.float64),
             drift=np.array(drift, np.float64),
             cumulative=np.array([n != "pure_normal" for n in names]),
