@@ -76,10 +76,12 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
     rc = _cell_rc(board.rows, board.cols)  # rc.take(cells, axis=0): (*cells.shape, 2), a copy
     pos = state.pos[sl]
     known = state.known[sl]
-    single = np.ndim(pos) == 0
+    single = pos.ndim == 0
     walls = board.walls.astype(np.int8)
     if not single:
         walls = np.broadcast_to(walls, (len(pos), *walls.shape)).copy()
+    goal = np.empty((*pos.shape, 1))
+    goal[...] = state.layout.goal_score
     return {
         "position": rc.take(pos, axis=0),
         "start": rc.take(state.start[sl], axis=0),
@@ -90,9 +92,9 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
         "known_types": known.astype(np.int8),
         "known_values": np.where(known, state.values[sl], 0.0),
         "history": state.history[sl].copy(),
-        "inventory": np.asarray(state.inventory[sl], np.float64)[..., None].copy(),
-        "goal": np.full((*np.shape(pos), 1), state.layout.goal_score, np.float64),
-        "steps": np.asarray(state.steps[sl], np.int64)[..., None].copy(),
+        "inventory": state.inventory[sl, None].copy(),  # float64, (..., 1)
+        "goal": goal,
+        "steps": state.steps[sl, None].copy(),  # int64, (..., 1)
     }
 
 
