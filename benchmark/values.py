@@ -98,7 +98,8 @@ def process_values(
     p = processes
     _values_before_exp(which, level, p.sigma, p.drift, p.cumulative, p.multiplicative,
                        p.jump_mu, p.jump_sigma, eps, n_jumps, z, x, logs)  # fmt: skip
-    _values_after_exp(which, level, p.multiplicative, np.exp(logs), x)
+    # The constants go in as arguments: a cached kernel would keep the values of globals.
+    _values_after_exp(which, level, p.multiplicative, np.exp(logs), VALUE_LIMIT, VALUE_QUANTUM, x)
     return x
 
 
@@ -132,7 +133,7 @@ def _values_before_exp(
 
 
 @numba.njit(cache=True)
-def _values_after_exp(which, level, multiplicative, exp_logs, x):
+def _values_after_exp(which, level, multiplicative, exp_logs, limit, quantum, x):
     m = 0
     for r in range(x.shape[0]):
         if multiplicative[which[r]]:
@@ -140,8 +141,8 @@ def _values_after_exp(which, level, multiplicative, exp_logs, x):
                 x[r, k] = level[r] * exp_logs[m, k]
             m += 1
         for k in range(x.shape[1]):
-            v = min(max(x[r, k], -VALUE_LIMIT), VALUE_LIMIT)
-            x[r, k] = np.rint(v * VALUE_QUANTUM) / VALUE_QUANTUM  # quantise()
+            v = min(max(x[r, k], -limit), limit)
+            x[r, k] = np.rint(v * quantum) / quantum  # quantise()
 
 
 def sample_sequence(
