@@ -31,13 +31,6 @@ LEGEND = f"'{WALL}' wall, '{FLOOR}' floor, '{START}' start, " + ", ".join(
     f"'{c}' {ITEM_TYPES[t]}" for c, t in ITEM_CHAR_TO_TYPE.items()
 )
 
-# Rewards, exactly the paper's section 3.1.
-REWARD_RECALL = -1.0
-REWARD_NEW_TYPE = 1.0
-REWARD_KNOWN_TYPE = 0.1
-REWARD_GOAL = 10.0
-REWARD_STEP = -0.5
-
 # Values are rounded to multiples of 1/VALUE_QUANTUM so that every inventory, summed in any
 # order, is exact in float64: the core, the solver and the scorer then agree to the bit.
 VALUE_QUANTUM = 256

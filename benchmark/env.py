@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -14,7 +15,7 @@ from benchmark.generator import Map, generate_map
 from benchmark.layouts import Layout, load_layout
 from benchmark.observation import SlotObserver, observation_space
 from benchmark.render import render_ansi, render_rgb
-from benchmark.rules import State, reset_slots, single_state, single_stepper
+from benchmark.rules import SEED_LIMIT, State, reset_slots, single_state, single_stepper
 
 _INT64 = np.int64  # what Discrete.sample() returns
 _SLOT_0 = (0,)
@@ -118,6 +119,8 @@ class RecallGridEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        if seed is not None and seed >= SEED_LIMIT:  # refused before it reseeds anything
+            raise ValueError(f"seed {seed} does not fit the state's int64 (seeds < 2**63)")
         super().reset(seed=seed)
         options = options or {}
         if "map" in options:
@@ -125,8 +128,6 @@ class RecallGridEnv(gym.Env):
         else:
             map_seed = seed if seed is not None else int(self.np_random.integers(2**62))
             m = generate_map(self.layout, map_seed)
-        self._map = m
-        self._map_seed = int(m.seed)
         if self._state is None or self._state_lent:
             # A fresh state: a caller may keep the last episode's ``env.state``.
             self._state = single_state(self.layout, m)
@@ -134,6 +135,7 @@ class RecallGridEnv(gym.Env):
             self._state_lent = False
         else:  # a state nobody else has seen: started over in place, its stepper still bound
             reset_slots(self._state, _SLOT_0, (m,))
+        self._map, self._map_seed = m, int(m.seed)
         obs = self._observer.reset(self._state, 0)
         self._revealed = []
         info = {
@@ -176,11 +178,15 @@ class RecallGridEnv(gym.Env):
         }
         return obs, reward, terminated, truncated, info
 
+    def __copy__(self) -> RecallGridEnv:
+        """An env of its own that goes on with the same episode: the state, the observation and
+        the generator are copied (a shared state would soon disagree with one of the two
+        observations), the immutable layout is shared."""
+        return copy.deepcopy(self, {id(self.layout): self.layout})
+
     def __getstate__(self) -> dict[str, Any]:
-        self._state_lent = True  # a copy (copy.copy too) may share the state from here on
         d = self.__dict__.copy()
         d["_step_slot"] = None  # a compiled entry point: rebound on unpickling
-        d["_observer"] = self._observer.copy()  # a copy's observations are its own
         return d
 
     def __setstate__(self, d: dict[str, Any]) -> None:

@@ -94,10 +94,7 @@ def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map
     """``[generate_map(layout, s) for s in seeds]``: every seed draws from its own stream, and
     the value processes and feasibility tests run on all maps at once, one round of resampling
     at a time."""
-    seeds = [int(s) for s in seeds]
-    for s in seeds:
-        if s < 0:
-            raise ValueError(f"map seed must be >= 0, got {s}")
+    seeds = [_check_seed(s) for s in seeds]
     board, n_maps = layout.board, len(seeds)
     rngs = [np.random.Generator(np.random.PCG64(s)) for s in seeds]
     if layout.random_start:
@@ -148,6 +145,14 @@ def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map
             strict=True,
         )
     ]
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, bool | np.bool_) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"map seed must be an integer, got {seed!r} ({type(seed).__name__})")
+    if seed < 0:
+        raise ValueError(f"map seed must be >= 0, got {seed}")
+    return int(seed)
 
 
 def _draw_values(

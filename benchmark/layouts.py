@@ -188,6 +188,9 @@ def parse_layout(text: str, source: str = "<string>") -> Layout:
             )
     if not processes:
         raise LayoutError(source, values["processes"][1], 1, "'processes' lists no process")
+    for k, proc in enumerate(processes):
+        if proc in processes[:k]:
+            raise LayoutError(source, values["processes"][1], 1, f"process {proc!r} listed twice")
     if header["value_scheme"] not in VALUE_SCHEMES:
         raise LayoutError(
             source,

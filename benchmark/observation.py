@@ -126,12 +126,6 @@ class SlotObserver:
         self._views = operator.itemgetter(*OBS_KEYS)
         self._fields = self._views(self.record[0])  # views of the record's fields, to write
 
-    def copy(self) -> SlotObserver:
-        """An observer of its own, at the same observation."""
-        out = SlotObserver.__new__(SlotObserver)
-        out.__setstate__({"dtype": self._dtype, "bytes": self._bytes.copy()})
-        return out
-
     def __getstate__(self) -> dict:
         return {"dtype": self._dtype, "bytes": self._bytes}
 

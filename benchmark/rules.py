@@ -18,19 +18,20 @@ from typing import Any
 import numba
 import numpy as np
 
-from benchmark.constants import (
-    NUM_ACTIONS,
-    NUM_TYPES,
-    REWARD_GOAL,
-    REWARD_KNOWN_TYPE,
-    REWARD_NEW_TYPE,
-    REWARD_RECALL,
-    REWARD_STEP,
-)
+from benchmark.constants import NUM_ACTIONS, NUM_TYPES
 from benchmark.generator import Map
 from benchmark.layouts import Layout
 
 RECALL = 4
+SEED_LIMIT = 2**63  # the map seeds a state can hold (int64)
+
+# Rewards, exactly the paper's section 3.1. Here, beside the kernels that pay them: a cached
+# numba kernel keeps the values of the globals it read, and only notices changes to its own file.
+REWARD_RECALL = -1.0
+REWARD_NEW_TYPE = 1.0
+REWARD_KNOWN_TYPE = 0.1
+REWARD_GOAL = 10.0
+REWARD_STEP = -0.5
 
 
 # Per-slot scalars live in one record array and a step's outputs in another, so that the
@@ -139,6 +140,8 @@ def reset_slots(state: State, slots: np.ndarray | Sequence[int], maps: Sequence[
     for slot, m in zip(np.asarray(slots).tolist(), maps, strict=True):
         if m.layout != layout.name or m.item_cells.shape != (layout.board.num_items,):
             raise ValueError(f"map of layout {m.layout!r} given to a {layout.name!r} batch")
+        if m.seed >= SEED_LIMIT:
+            raise ValueError(f"map seed {m.seed} does not fit the state's int64 (seeds < 2**63)")
         state.slots[slot] = (m.seed, m.start_cell, m.start_cell, 0, 0, 0.0, False)
         state.item_cells[slot] = m.item_cells
         state.item_types[slot] = m.item_types

@@ -18,6 +18,7 @@ from benchmark.constants import ITEM_TYPES
 from benchmark.env import RecallGridEnv
 from benchmark.experts import GreedyExpert
 from benchmark.generator import generate_map
+from benchmark.layouts import load_layout
 from benchmark.observation import observe
 from benchmark.rules import init_state, step
 from tests.conftest import make_map
@@ -300,11 +301,41 @@ def test_reset__a_kept_state_or_copy_keeps_its_episode():
     assert env.state is not kept
     for name in ("slots", "present", "known", "values", "history", "item_cells", "cell_item"):
         assert np.array_equal(getattr(kept, name), getattr(snapshot, name)), name
-    env.reset(seed=4)
-    clone = copy.copy(env)  # shares the state until one of them starts a fresh one
-    before = clone.state.copy()
-    env.reset(seed=5)
-    assert np.array_equal(clone.state.slots, before.slots)
-    assert np.array_equal(clone.state.values, before.values)
-    obs = clone.step(1)[0]  # the copy's own observations, of its own episode
-    _assert_same_obs(obs, observe(clone.state, 0))
+
+
+def test_copy__goes_on_with_the_same_episode_on_its_own():
+    env = RecallGridEnv("no_walls")
+    env.reset(seed=3)
+    clone = copy.copy(env)
+    assert clone.layout is env.layout and clone.state is not env.state
+    rng = np.random.default_rng(0)
+    for _ in range(60):  # the clone picks items up; the original walks up to the border
+        clone.step(int(rng.integers(4)))
+        obs = env.step(0)[0]
+        _assert_same_obs(obs, observe(env.state, 0))
+    assert env.state.present.all() and not clone.state.present.all()
+    twin, other = copy.copy(env), copy.deepcopy(env)
+    for a in (1, 1, 3, 4, 2):
+        results = [e.step(a) for e in (env, twin, other)]
+        for r in results[1:]:
+            _assert_same_obs(r[0], results[0][0])
+            assert r[1:] == results[0][1:]
+
+
+def test_reset__a_refused_map_or_seed_leaves_the_episode_as_it_was():
+    env = RecallGridEnv("maze")
+    env.reset(seed=6)
+    obs = env.step(1)[0]
+    rng_state = env.np_random.bit_generator.state
+    wrong = generate_map(load_layout("cross"), 0)
+    with pytest.raises(ValueError, match="layout 'cross'"):
+        env.reset(options={"map": wrong})
+    with pytest.raises(ValueError, match="2\\*\\*63"):
+        env.reset(seed=2**63)
+    with pytest.raises(ValueError, match="2\\*\\*63"):
+        env.reset(options={"map": generate_map(env.layout, 2**63)})
+    assert env.np_random.bit_generator.state == rng_state  # not reseeded either
+    next_obs, _, _, _, info = env.step(0)
+    assert info["map_seed"] == 6 and info["steps"] == 2
+    assert np.array_equal(next_obs["history"], obs["history"])
+    _assert_same_obs(next_obs, observe(env.state, 0))

@@ -108,9 +108,12 @@ def test_generate_map__arrays_are_read_only_and_round_trip():
             assert m == generate_map(layout, seed)
 
 
-def test_generate_map__refuses_a_negative_seed():
+def test_generate_map__refuses_a_negative_or_non_integer_seed():
     with pytest.raises(ValueError, match="seed must be >= 0"):
         generate_map(load_layout("maze"), -1)
+    for bad in (1.5, "3", True, None):
+        with pytest.raises(TypeError, match="seed must be an integer"):
+            generate_map(load_layout("maze"), bad)
 
 
 def test_generate_map__threads_get_the_same_maps():

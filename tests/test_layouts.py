@@ -56,6 +56,12 @@ def _broken(old: str, new: str) -> str:
             "unknown header key",
         ),
         (_broken("processes: pure_normal", "processes: brownian"), 10, 1, "unknown process"),
+        (
+            _broken("processes: pure_normal", "processes: pure_normal pure_normal"),
+            10,
+            1,
+            "process 'pure_normal' listed twice",
+        ),
     ],
 )
 def test_parse__malformed_file_names_path_line_and_column(text, line, col, words):
