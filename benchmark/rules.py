@@ -2,7 +2,11 @@
 
 Everything that moves the agent, picks up items, recalls or pays rewards is here; the gymnasium
 env, the vector env, the experts, the recorder and the scorer all call :func:`step`. A single env
-is a batch of one, stepped through :func:`single_stepper`, which runs the same compiled kernel.
+is a batch of one (:func:`single_state`), stepped through :func:`single_stepper`, which runs the
+same compiled kernel and then mirrors what the step changed into the env's observation record.
+That mirror lives here, beside the kernel it is compiled with (a cached numba kernel does not
+notice changes to other files); :func:`benchmark.observation.observe` still defines what the agent
+sees, and the tests hold the mirror equal to it after every step.
 
 ``step`` advances the state in place: at batch 4096 a copy would cost more than the step itself.
 ``State.copy()`` gives an independent snapshot where one is needed.
