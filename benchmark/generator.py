@@ -169,11 +169,7 @@ def _draw_values(
     present = np.unique(types) if unbalanced else types
     counts = np.bincount(types, minlength=n_types).astype(np.float64)  # items of each type
     n_maps = len(rngs)
-    procs_out = np.empty((n_maps, n_types), np.int64)
-    levels_out = np.empty((n_maps, n_types))
-    seqs_out = np.empty((n_maps, n_types, length))
-    attempts = np.zeros(n_maps, np.int64)
-    pending = np.arange(n_maps)
+    pending = np.arange(n_maps)  # the maps still to draw for, in order
     for attempt in range(1, MAX_ATTEMPTS + 1):
         k = len(pending)
         procs = np.empty((k, n_types), np.int64)
@@ -201,13 +197,9 @@ def _draw_values(
                 jackpot_u[r] = rng.uniform(*layout.jackpot)
         levels = quantise(uniforms)
         rows = k * n_types
+        jumps = (n_jumps.reshape(rows, length), z.reshape(rows, length)) if merton >= 0 else ()
         seqs = process_values(
-            processes,
-            procs.reshape(rows),
-            levels.reshape(rows),
-            eps.reshape(rows, length),
-            n_jumps.reshape(rows, length) if merton >= 0 else None,
-            z.reshape(rows, length),
+            processes, procs.reshape(rows), levels.reshape(rows), eps.reshape(rows, length), *jumps
         ).reshape(k, n_types, length)
         values = seqs[:, :, -1]  # a view: the jackpot's value is written into seqs
         # Values are multiples of 1/VALUE_QUANTUM, so these sums are exact in any order.
@@ -220,15 +212,17 @@ def _draw_values(
             feasible = (best >= goal) & (goal > others) & (total >= goal)
         else:
             feasible = values @ counts >= goal
-        if attempt == 1 and feasible.all():  # the usual case: every first draw is the map's
-            return procs, levels, seqs, np.ones(n_maps, np.int64)
-        done = pending[feasible]
-        procs_out[done], levels_out[done], seqs_out[done] = (
-            procs[feasible],
-            levels[feasible],
-            seqs[feasible],
-        )
-        attempts[done] = attempt
+        if attempt == 1:  # every map drew, in order: its rows stand until redrawn
+            procs_out, levels_out, seqs_out = procs, levels, seqs
+            attempts = np.ones(n_maps, np.int64)
+        else:
+            done = pending[feasible]
+            procs_out[done], levels_out[done], seqs_out[done] = (
+                procs[feasible],
+                levels[feasible],
+                seqs[feasible],
+            )
+            attempts[done] = attempt
         pending = pending[~feasible]
         if not len(pending):
             return procs_out, levels_out, seqs_out, attempts
