@@ -20,7 +20,7 @@ from baselines.features import cells, upper_dim, upper_features, upper_mask
 from baselines.methods import Method
 from baselines.networks import LowerQ, UpperQ, masked
 from benchmark.constants import SUBGOAL_NONE, SUBGOAL_RECALL
-from benchmark.layouts import Layout
+from benchmark.maps.layouts import Layout
 
 RECALL = 4
 
@@ -110,7 +110,7 @@ class Controller:
 
 
 class HierarchicalPolicy:
-    """The trained agent as a submission (the policy protocol of :mod:`benchmark.policy`)."""
+    """The trained agent as a submission (the protocol of :mod:`benchmark.policies.protocol`)."""
 
     privileged = False
 

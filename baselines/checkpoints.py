@@ -2,8 +2,9 @@
 
 A checkpoint folder holds ``config.json`` (the architecture, the method, the training config,
 the layout and how training went) and ``model.safetensors`` (the two Q-networks). Nothing is
-ever unpickled: the scorer loads submitted checkpoints with :func:`load_policy`, which builds the
-architecture the config names and loads the weights strictly.
+ever unpickled: the scorer finds the loader of the architecture a config names through the
+``recallgrid.architectures`` entry points (:func:`load_hdqn` here, ``baselines.rl2.load_rl2``),
+which builds it and loads the weights strictly.
 
 ``resume.safetensors`` + ``resume.json`` hold everything a stopped run needs to continue to the
 bit-identical result (networks, targets, optimisers, replay buffers, the batch of training maps,
@@ -28,8 +29,8 @@ from baselines.agent import Controller, HierarchicalPolicy
 from baselines.features import upper_dim
 from baselines.methods import ConfigError, TrainConfig
 from baselines.networks import LowerQ, UpperQ
-from benchmark.layouts import Layout
-from benchmark.rules import State
+from benchmark.core.rules import State
+from benchmark.maps.layouts import Layout
 
 ARCHITECTURE = "baselines.hdqn"
 ARCHITECTURES = (ARCHITECTURE, "baselines.rl2")
@@ -152,14 +153,10 @@ def load_networks(folder: Path, layout: Layout) -> tuple[TrainConfig, UpperQ, Lo
     return cfg, upper, lower
 
 
-def load_policy(folder: Path, layout: Layout) -> Any:
-    """A saved agent as a submission (what the scorer calls for a checkpoint folder)."""
+def load_hdqn(folder: Path, config: dict[str, Any], layout: Layout) -> HierarchicalPolicy:
+    """A saved hierarchical agent as a submission: the ``baselines.hdqn`` entry point of
+    ``recallgrid.architectures``, which the scorer calls for such a checkpoint folder."""
     torch.set_num_threads(1)
-    config = read_config(Path(folder))
-    if config["architecture"] == "baselines.rl2":
-        from baselines.rl2 import load_rl2
-
-        return load_rl2(Path(folder), config, layout)
     cfg, upper, lower = load_networks(folder, layout)
     controller = Controller(layout, cfg.spec, upper, lower, cfg.upper_period)
     return HierarchicalPolicy(controller, name=f"{cfg.spec.label} seed {cfg.seed}")

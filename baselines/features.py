@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmark.layouts import Layout
+from benchmark.maps.layouts import Layout
 
 PER_ITEM = 14  # features per item slot
 GLOBAL = 5  # features of the whole state

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from benchmark.experts import optimal_plan
-from benchmark.generator import Map, generate_map
-from benchmark.layouts import Layout
-from benchmark.rollout import BatchPolicy, run_batch
+from benchmark.experts.rollout import BatchPolicy, run_batch
+from benchmark.maps.generator import Map, generate_map
+from benchmark.maps.layouts import Layout
 
 TRAIN_MAP_SEEDS = (0, 900_000_000)
 VALIDATION_SEED_START = 900_000_000

@@ -13,7 +13,7 @@ from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any
 
-from benchmark.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import LAYOUT_NAMES
 
 EXPERTS = ("greedy", "optimal")
 UPPER_EXTRAS = ("none", "initial_position", "recall")

@@ -34,9 +34,9 @@ from baselines.features import cells, upper_dim, upper_features
 from baselines.loop import Run
 from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError, ConfigIO
-from benchmark.layouts import Layout, load_layout
-from benchmark.observation import observe
-from benchmark.rules import State, init_state, reset_slots, step
+from benchmark.core.observation import observe
+from benchmark.core.rules import State, init_state, reset_slots, step
+from benchmark.maps.layouts import Layout, load_layout
 
 ARCHITECTURE = "baselines.rl2"
 
@@ -454,6 +454,9 @@ def save_rl2(folder: Path, cfg: RL2Config, net: RL2Net, training: dict[str, Any]
 
 
 def load_rl2(folder: Path, config: dict[str, Any], layout: Layout) -> RL2Policy:
+    """A saved RL² agent as a submission: the ``baselines.rl2`` entry point of
+    ``recallgrid.architectures``."""
+    torch.set_num_threads(1)
     where = f"{folder / checkpoints.CONFIG}: field 'train'"
     cfg = RL2Config.from_dict(config["train"], where)
     checkpoints.check_layout(folder, cfg.layout, layout)

@@ -45,9 +45,9 @@ from baselines.transitions import (
     lower_reward,
     upper_reward,
 )
-from benchmark.layouts import load_layout
-from benchmark.observation import observe
-from benchmark.rules import State, init_state, reset_slots, step
+from benchmark.core.observation import observe
+from benchmark.core.rules import State, init_state, reset_slots, step
+from benchmark.maps.layouts import load_layout
 
 
 @dataclass

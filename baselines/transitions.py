@@ -18,7 +18,7 @@ import numpy as np
 from baselines.features import cells, upper_features, upper_mask
 from baselines.methods import Method
 from benchmark import datasets
-from benchmark.layouts import Layout
+from benchmark.maps.layouts import Layout
 
 Batch = dict[str, np.ndarray]
 RECALL = 4

@@ -5,7 +5,7 @@ Importing the package registers the gymnasium ids ``RecallGrid/<Layout>-v0``.
 
 from __future__ import annotations
 
-from benchmark.registration import ENV_LAYOUTS, env_id, register_envs
+from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs
 
 __version__ = "0.1.0"
 

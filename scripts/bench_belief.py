@@ -17,12 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.belief import BeliefPlanner
-from benchmark.env import RecallGridEnv
+from benchmark.envs.env import RecallGridEnv
 from benchmark.experts import GreedyExpert, optimal_plan
-from benchmark.generator import generate_map
-from benchmark.layouts import LAYOUT_NAMES, load_layout
-from benchmark.metrics import bootstrap_interval, speed_of_path
+from benchmark.experts.belief import BeliefPlanner
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
+from benchmark.recording import speed_of_path
+from benchmark.scoring.metrics import bootstrap_interval
 
 EVAL_FIRST_SEED = 1_000_000_000
 

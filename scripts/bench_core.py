@@ -12,10 +12,10 @@ import minigrid  # noqa: F401  (registers MiniGrid ids)
 import numpy as np
 
 import benchmark  # noqa: F401  (registers RecallGrid ids)
+from benchmark.core.rules import init_state, step
 from benchmark.experts import optimal_plan
-from benchmark.generator import generate_map
-from benchmark.layouts import LAYOUT_NAMES, load_layout
-from benchmark.rules import init_state, step
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
 
 
 def single_env_steps_per_s(env_id: str, n: int = 100_000) -> float:

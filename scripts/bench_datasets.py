@@ -19,7 +19,7 @@ import tempfile
 import time
 
 from benchmark import datasets
-from benchmark.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import LAYOUT_NAMES
 
 TARGET = 200_000  # greedy transitions per second (issue 5)
 

@@ -24,13 +24,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmark.env import RecallGridEnv
-from benchmark.episode import EpisodeLog
-from benchmark.evalsets import EVAL_MAPS, load_evalset
+from benchmark.envs.env import RecallGridEnv
 from benchmark.experts import GreedyExpert
-from benchmark.generator import generate_map
-from benchmark.layouts import LAYOUT_NAMES, load_layout
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
 from benchmark.recording import RunRecorder
+from benchmark.recording.episode import EpisodeLog
+from benchmark.scoring.evalsets import EVAL_MAPS, load_evalset
 
 
 def play(env: RecallGridEnv, policy: GreedyExpert, m, index: int) -> EpisodeLog:

@@ -29,7 +29,7 @@ from rich.table import Table
 from baselines.methods import METHODS, TrainConfig
 from baselines.rl2 import RL2Config
 from benchmark.executor import get_executor
-from benchmark.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import LAYOUT_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKPOINTS = Path("checkpoints")  # relative to ROOT, so that committed configs hold no host path

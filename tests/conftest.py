@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmark.generator import Map
-from benchmark.layouts import Layout, parse_layout
+from benchmark.maps.generator import Map
+from benchmark.maps.layouts import Layout, parse_layout
 
 TINY = """\
 name: tiny

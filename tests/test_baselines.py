@@ -16,10 +16,11 @@ from baselines.rl2 import RL2Actor, RL2Config, RL2Trainer
 from baselines.train import Trainer
 from baselines.transitions import expert_transitions
 from benchmark import datasets, score
-from benchmark.evalsets import load_evalset
-from benchmark.layouts import load_layout
-from benchmark.observation import observe
-from benchmark.rules import init_state, step
+from benchmark.core.observation import observe
+from benchmark.core.rules import init_state, step
+from benchmark.maps.layouts import load_layout
+from benchmark.policies.architectures import CheckpointError, load_checkpoint
+from benchmark.scoring.evalsets import load_evalset
 
 EPISODES = 40
 
@@ -97,7 +98,7 @@ def test_checkpoint__round_trip_gives_identical_actions(tmp_path):
     trainer = Trainer(tiny("ip", tmp_path, rnd=True), progress=False)
     folder = trainer.run()
     layout = load_layout("cross")
-    policy = checkpoints.load_policy(folder, layout)
+    policy = load_checkpoint(folder, layout)
     from baselines.agent import Controller
 
     live = Controller(layout, trainer.method, trainer.upper.net, trainer.lower.net, 30)
@@ -119,27 +120,27 @@ def test_checkpoint__round_trip_gives_identical_actions(tmp_path):
 def test_checkpoint__bad_files_are_refused_with_the_file_and_field(tmp_path):
     folder = Trainer(tiny("cql", tmp_path), progress=False).run()
     layout = load_layout("cross")
-    with pytest.raises(ConfigError, match="trained on layout 'cross'"):
-        checkpoints.load_policy(folder, load_layout("maze"))
+    with pytest.raises(CheckpointError, match="trained on layout 'cross'"):
+        load_checkpoint(folder, load_layout("maze"))
     config = json.loads((folder / "config.json").read_text())
     (folder / "config.json").write_text(json.dumps(config | {"architecture": "resnet"}))
-    with pytest.raises(ConfigError, match=r"config\.json: field 'architecture'"):
-        checkpoints.load_policy(folder, layout)
+    with pytest.raises(CheckpointError, match=r"config\.json: field 'architecture'"):
+        load_checkpoint(folder, layout)
     bad = config | {"train": config["train"] | {"hidden": "wide"}}
     (folder / "config.json").write_text(json.dumps(bad))
-    with pytest.raises(ConfigError, match="field 'hidden' must be int"):
-        checkpoints.load_policy(folder, layout)
+    with pytest.raises(CheckpointError, match="field 'hidden' must be int"):
+        load_checkpoint(folder, layout)
     bigger = config | {"train": config["train"] | {"hidden": 64}}
     (folder / "config.json").write_text(json.dumps(bigger))
-    with pytest.raises(ConfigError, match="weights do not fit"):
-        checkpoints.load_policy(folder, layout)
+    with pytest.raises(CheckpointError, match="weights do not fit"):
+        load_checkpoint(folder, layout)
     (folder / "config.json").write_text(json.dumps(config))
     (folder / "model.safetensors").write_bytes(b"\x00" * 20)
-    with pytest.raises(ConfigError, match=r"model\.safetensors: cannot read"):
-        checkpoints.load_policy(folder, layout)
+    with pytest.raises(CheckpointError, match=r"model\.safetensors: cannot read"):
+        load_checkpoint(folder, layout)
     (folder / "config.json").write_text("{\n  oops")
-    with pytest.raises(ConfigError, match=r"config.json:2:3: invalid JSON"):
-        checkpoints.load_policy(folder, layout)
+    with pytest.raises(CheckpointError, match=r"config.json:2:3: invalid JSON"):
+        load_checkpoint(folder, layout)
 
 
 @pytest.mark.parametrize(
@@ -195,7 +196,7 @@ def test_score__a_checkpoint_is_scored_through_the_isolation(tmp_path):
     assert s["episodes"] == 6 and s["statuses"]["ok"] == 6
     assert s["low_success_rate"] is not None  # subgoals are reported
     layout = load_layout("cross")
-    policy = checkpoints.load_policy(folder, layout)
+    policy = load_checkpoint(folder, layout)
     # Replaying the same maps in-process gives the same success as the isolated scorer.
     wins = 0
     for m in load_evalset("cross").maps[:6]:
@@ -229,7 +230,7 @@ def test_rl2__trains_resumes_exactly_and_is_scored_through_the_isolation(tmp_pat
     ).read_bytes()
     # The checkpoint, loaded as a submission, acts as the trainer's own actor does.
     layout = load_layout("cross")
-    policy = checkpoints.load_policy(whole, layout)
+    policy = load_checkpoint(whole, layout)
     m = load_evalset("cross").maps[0]
     state = init_state(layout, [m])
     actor = RL2Actor(layout, policy.actor.net, 1)

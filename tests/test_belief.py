@@ -7,22 +7,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from benchmark.belief import (
-    BeliefPlanner,
-    Graph,
-    cost_to_go,
-    fit_processes,
-    predict,
-    sample_scenarios,
-)
 from benchmark.constants import ITEM_TYPES, NUM_TYPES, SUBGOAL_RECALL
-from benchmark.env import RecallGridEnv
+from benchmark.core.solver import solve
+from benchmark.envs.env import RecallGridEnv
 from benchmark.experts import GreedyExpert, optimal_plan
-from benchmark.generator import Map, generate_map
-from benchmark.layouts import LAYOUT_NAMES, load_layout
-from benchmark.metrics import speed_of_path
-from benchmark.solver import solve
-from benchmark.values import PROCESSES, sample_sequence
+from benchmark.experts.belief import BeliefPlanner, Graph, cost_to_go
+from benchmark.experts.beliefs import fit_processes, predict, sample_scenarios
+from benchmark.maps.generator import Map, generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
+from benchmark.maps.values import PROCESSES, sample_sequence
+from benchmark.recording.episode import speed_of_path
 
 # Training seeds only: 1_000_000_000 onwards is the evaluation set.
 SEEDS = range(0, 1000)

@@ -20,10 +20,14 @@ import pytest
 
 import benchmark  # noqa: F401 (registers the env ids)
 from benchmark import datasets as D
+from benchmark.cli.datasets import main as datasets_main
+from benchmark.core.observation import observation_space
+from benchmark.datasets import builder as datasets_build
+from benchmark.datasets.builder import _chunks
+from benchmark.datasets.spec import layout_of
 from benchmark.experts import optimal_plan, optimal_plans
-from benchmark.generator import generate_map, generate_maps
-from benchmark.layouts import LAYOUT_NAMES
-from benchmark.observation import observation_space
+from benchmark.maps.generator import generate_map, generate_maps
+from benchmark.maps.layouts import LAYOUT_NAMES
 
 EPISODES = 20
 GREEDY = "recallgrid/maze/greedy-v0"
@@ -162,20 +166,20 @@ def test_build__twice_gives_identical_checksums(built: tuple[Path, Path], tmp_pa
 def test_build__chunks_and_workers_do_not_change_content(
     built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(D, "CHUNK_EPISODES", 7)
+    monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 7)
     D.build(GREEDY, EPISODES, tmp_path, workers=1)
     a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
     assert a["files"] == b["files"]  # the same bytes: chunks are joined before writing
     assert a["ref_min_score"] == b["ref_min_score"]  # played on seeds 0..19 either way
-    assert D._chunks(1000, 1) == [(0, 7)] + [(k, 7) for k in range(7, 994, 7)] + [(994, 6)]
-    monkeypatch.setattr(D, "CHUNK_EPISODES", 1000)
-    assert D._chunks(2500, 1) == [(0, 1000), (1000, 1000), (2000, 500)]
-    assert D._chunks(1000, 2) == [(0, 500), (500, 500)]
+    assert _chunks(1000, 1) == [(0, 7)] + [(k, 7) for k in range(7, 994, 7)] + [(994, 6)]
+    monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 1000)
+    assert _chunks(2500, 1) == [(0, 1000), (1000, 1000), (2000, 500)]
+    assert _chunks(1000, 2) == [(0, 500), (500, 500)]
 
 
 @pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
 def test_generate_maps__the_maps_of_generate_map(layout_name: str) -> None:
-    layout = D._layout(layout_name)
+    layout = layout_of(layout_name)
     seeds = [*range(300), 999_999, 123_456_789, 1_000_000_000]
     for seed, got in zip(seeds, generate_maps(layout, seeds), strict=True):
         ref = generate_map(layout, seed)
@@ -186,7 +190,7 @@ def test_generate_maps__the_maps_of_generate_map(layout_name: str) -> None:
 
 @pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
 def test_optimal_plans__the_plans_of_optimal_plan(layout_name: str) -> None:
-    layout = D._layout(layout_name)
+    layout = layout_of(layout_name)
     maps = generate_maps(layout, range(150))
     plans = optimal_plans(layout, maps)
     for b, m in enumerate(maps):
@@ -547,20 +551,24 @@ def test_cli__list_build_verify_export(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     cache = str(tmp_path / "cache")
-    assert D.cli_main(["--cache", cache, "build", GREEDY, "--episodes", "5", "--workers", "1"]) == 0
-    assert D.cli_main(["--cache", cache, "list"]) == 0
+    assert (
+        datasets_main(["--cache", cache, "build", GREEDY, "--episodes", "5", "--workers", "1"]) == 0
+    )
+    assert datasets_main(["--cache", cache, "list"]) == 0
     assert "cached" in capsys.readouterr().out
-    assert D.cli_main(["--cache", cache, "verify", GREEDY]) == 0
+    assert datasets_main(["--cache", cache, "verify", GREEDY]) == 0
     out = tmp_path / "x.mcap"
     assert (
-        D.cli_main(["--cache", cache, "export", GREEDY, "--format", "mcap", "--output", str(out)])
+        datasets_main(
+            ["--cache", cache, "export", GREEDY, "--format", "mcap", "--output", str(out)]
+        )
         == 0
     )
     assert out.stat().st_size > 0
     capsys.readouterr()
-    assert D.cli_main(["--cache", cache, "verify", OPTIMAL]) == 1
+    assert datasets_main(["--cache", cache, "verify", OPTIMAL]) == 1
     assert "metadata.json missing" in capsys.readouterr().err
-    assert D.cli_main(["--cache", cache, "build", "recallgrid/nope/greedy-v0"]) == 1
+    assert datasets_main(["--cache", cache, "build", "recallgrid/nope/greedy-v0"]) == 1
     assert "unknown dataset" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        D.cli_main(["export", GREEDY, "--format", "csv"])
+        datasets_main(["export", GREEDY, "--format", "csv"])

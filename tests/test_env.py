@@ -15,12 +15,12 @@ from gymnasium.wrappers import FlattenObservation
 
 import benchmark
 from benchmark.constants import ITEM_TYPES
-from benchmark.env import RecallGridEnv
+from benchmark.core.observation import observe
+from benchmark.core.rules import init_state, step
+from benchmark.envs.env import RecallGridEnv
 from benchmark.experts import GreedyExpert
-from benchmark.generator import generate_map
-from benchmark.layouts import load_layout
-from benchmark.observation import observe
-from benchmark.rules import init_state, step
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import load_layout
 from tests.conftest import make_map
 
 IDS = [f"RecallGrid/{name}-v0" for name in benchmark.ENV_LAYOUTS]

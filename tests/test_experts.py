@@ -7,12 +7,12 @@ from collections import deque
 import numpy as np
 import pytest
 
-from benchmark.env import RecallGridEnv
+from benchmark.core.rules import init_state, step
+from benchmark.envs.env import RecallGridEnv
 from benchmark.experts import OptimalExpert, optimal_plan
-from benchmark.generator import generate_map
-from benchmark.layouts import LAYOUT_NAMES, load_layout, parse_layout
-from benchmark.rollout import greedy_batch, run_batch
-from benchmark.rules import init_state, step
+from benchmark.experts.rollout import greedy_batch, run_batch
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout, parse_layout
 
 
 @pytest.mark.parametrize("name", LAYOUT_NAMES)

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from benchmark.constants import VALUE_LIMIT, VALUE_QUANTUM
-from benchmark.generator import Map, generate_map
-from benchmark.layouts import LAYOUT_NAMES, Layout, load_layout, parse_layout
-from benchmark.values import process_values
+from benchmark.maps.generator import Map, generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout, parse_layout
+from benchmark.maps.values import process_values
 from tests.conftest import TINY
 
 SEEDS = [*range(500), 2**31 - 1, 2**32 - 1, 2**32, 2**62 - 1, 2**63, 2**64 - 1, 2**64, 2**100]

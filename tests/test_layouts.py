@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.layouts import LAYOUT_NAMES, LayoutError, load_layout, parse_layout
+from benchmark.maps.layouts import LAYOUT_NAMES, LayoutError, load_layout, parse_layout
 from tests.conftest import TINY
 
 LAYOUT_DIR = Path(__file__).parent.parent / "layouts"

@@ -14,31 +14,28 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmark.cli.recordings import main as cli_main
 from benchmark.constants import SUBGOAL_NONE, SUBGOAL_RECALL
-from benchmark.env import RecallGridEnv
-from benchmark.episode import EpisodeLog
+from benchmark.envs.env import RecallGridEnv
+from benchmark.envs.render import AGENT_RGB, TYPE_COLORS
 from benchmark.experts import GreedyExpert
-from benchmark.generator import generate_map
-from benchmark.inspect import cli_main, draw_png, replay
-from benchmark.layouts import load_layout
-from benchmark.metrics import summarize
-from benchmark.recording import (
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import load_layout
+from benchmark.recording import RunRecorder, board_frames, decoder_factories, events, read_mcap
+from benchmark.recording.episode import EpisodeLog
+from benchmark.recording.inspect import draw_png, replay
+from benchmark.recording.schema import (
     TOPIC_GRID,
     TOPIC_LOG,
     TOPIC_STEP,
-    RunRecorder,
-    _array_json,
     agent_cells,
-    board_frames,
-    decoder_factories,
+    array_json,
     event_text,
-    events,
     items_present,
     observations_json,
-    read_mcap,
-    rescore,
 )
-from benchmark.render import AGENT_RGB, TYPE_COLORS
+from benchmark.scoring import rescore
+from benchmark.scoring.metrics import summarize
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 LAYOUT = load_layout("maze")
@@ -323,7 +320,7 @@ def test_rrd__holds_every_view_of_every_episode(run, episodes):
 
 def _observation_json(o):
     """The plain encoding: every array of the observation, one by one."""
-    return "{" + ",".join(f'"{k}":{_array_json(v)}' for k, v in o.items()) + "}"
+    return "{" + ",".join(f'"{k}":{array_json(v)}' for k, v in o.items()) + "}"
 
 
 def test_observations_json__equals_encoding_each_observation(episodes):

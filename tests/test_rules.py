@@ -8,10 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from benchmark.constants import Action
-from benchmark.generator import generate_map
-from benchmark.layouts import load_layout
-from benchmark.observation import SlotObserver, observe
-from benchmark.rules import init_state, single_state, single_stepper, step
+from benchmark.core.observation import SlotObserver, observe
+from benchmark.core.rules import init_state, single_state, single_stepper, step
+from benchmark.maps.generator import generate_map
+from benchmark.maps.layouts import load_layout
 from tests.conftest import make_map
 
 U, D, L, R, RECALL = (int(a) for a in Action)

@@ -16,14 +16,13 @@ import pyarrow.parquet as pq
 import pytest
 from test_recording import rrd_rows
 
-from benchmark import evalsets
 from benchmark.cli import main
-from benchmark.evalsets import EvalSetError, build_evalset_text, data_dir, load_evalset
-from benchmark.layouts import LAYOUT_NAMES, load_layout
 from benchmark.leaderboard import load_scores, render
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
 from benchmark.recording import RunRecorder, read_mcap
-from benchmark.sandbox import Limits, PolicyFailure, PolicyProcess
-from benchmark.scoring import ResumeError, run_meta, score
+from benchmark.scoring import ResumeError, evalsets, run_meta, score
+from benchmark.scoring.evalsets import EvalSetError, build_evalset_text, data_dir, load_evalset
+from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
 
 ROOT = Path(__file__).parent.parent
 BAD = Path(__file__).parent / "policies" / "bad.py"
@@ -318,7 +317,7 @@ def test_resume__needs_the_recordings(tmp_path):
 def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
     tmp_path, monkeypatch
 ):
-    from benchmark import scoring
+    from benchmark.scoring import scorer
 
     kw = {"episodes": 3, "workers": 1, "limits": FAST, "quiet": True}
     doc = score("greedy", "cross", out=tmp_path, **kw)
@@ -329,7 +328,7 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
     def no_play(chunk):
         raise AssertionError(f"played {chunk.indices}")
 
-    monkeypatch.setattr(scoring, "_score_chunk", no_play)
+    monkeypatch.setattr(scorer, "score_chunk", no_play)
     assert score("greedy", "cross", out=tmp_path, resume=True, **kw) == doc
     assert (rec / "greedy-cross.mcap").read_bytes() == mcap
     assert rrd_rows(rec / "greedy-cross.rrd") == rrd
@@ -339,9 +338,9 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
 
 
 def test_policy_process__switches_layout_without_a_new_process():
+    from benchmark.core.observation import observe
+    from benchmark.core.rules import init_state
     from benchmark.experts import GreedyExpert
-    from benchmark.observation import observe
-    from benchmark.rules import init_state
 
     proc = PolicyProcess("greedy", "maze", Limits(), data_dir())
     try:

@@ -74,7 +74,7 @@ class Snoop(_Base):
             if name in ("Map", "State", "EvalSet", "RecallGridEnv"):
                 found.append(f"gc:{name}")
         try:
-            import benchmark.evalsets
+            import benchmark.scoring.evalsets
 
             found.append("import evalsets")
         except ImportError:

@@ -1,0 +1,70 @@
+"""The ``recallgrid`` command: one module per command group, each imported only when run.
+
+``score``, ``play``, ``leaderboard``, ``evalsets`` and ``layout`` register their arguments here;
+``datasets`` and ``inspect|view|rescore`` parse their own (:mod:`benchmark.cli.datasets`,
+:mod:`benchmark.cli.recordings`). Other packages add commands through the ``recallgrid.commands``
+entry points: ``train`` is the baselines extra's (``baselines.train``), never imported here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib.metadata import EntryPoint, entry_points
+
+OWN_PARSERS = {
+    "datasets": "expert datasets: list, build, download, verify, export",
+    "inspect": "list the episodes of a recording; replay or draw one",
+    "view": "open a recording in the Rerun viewer",
+    "rescore": "recompute the metrics of a recording",
+    "train": "train one of the paper's baselines (needs the baselines extra)",
+}
+
+
+def plugin_commands() -> dict[str, EntryPoint]:
+    """Commands other installed packages add (the ``recallgrid.commands`` entry points)."""
+    return {ep.name: ep for ep in entry_points(group="recallgrid.commands")}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser, with the subcommands that parse their arguments here."""
+    from benchmark.cli import evalsets, layout, leaderboard, play, score
+
+    p = argparse.ArgumentParser(prog="recallgrid", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    for group in (score, play, leaderboard, evalsets, layout):
+        group.add_parser(sub)
+    for name, helptext in OWN_PARSERS.items():
+        sub.add_parser(name, help=helptext, add_help=False)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``recallgrid`` with ``argv`` (default: the command line); the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "datasets":
+        from benchmark.cli.datasets import main as datasets_main
+
+        return datasets_main(argv[1:])
+    if argv and argv[0] in ("inspect", "view", "rescore"):
+        from benchmark.cli.recordings import main as recordings_main
+
+        return recordings_main(argv[0], argv[1:])
+    if argv and argv[0] in plugin_commands():
+        try:
+            command = plugin_commands()[argv[0]].load()
+        except ImportError as e:
+            print(f"recallgrid {argv[0]}: cannot load its package: {e}", file=sys.stderr)
+            return 2
+        return int(command(argv[1:]))
+    if argv and argv[0] == "train":
+        print(
+            "recallgrid train needs the baselines extra: pip install 'recallgrid[baselines]'",
+            file=sys.stderr,
+        )
+        return 2
+    args = build_parser().parse_args(argv)
+    return int(args.fn(args))
+
+
+__all__ = ["build_parser", "main"]

@@ -1,0 +1,132 @@
+"""``recallgrid datasets``: list, build, download, verify and export the expert datasets."""
+
+from __future__ import annotations
+
+import argparse
+
+from benchmark.datasets.builder import build
+from benchmark.datasets.cards import write_cards
+from benchmark.datasets.exports import export_mcap, export_minari
+from benchmark.datasets.mirror import download
+from benchmark.datasets.spec import (
+    CACHE_ENV,
+    DATASET_IDS,
+    DEFAULT_BASE_URL,
+    DEFAULT_EPISODES,
+    URL_ENV,
+    DatasetError,
+    dataset_dir,
+    parse_id,
+    resolve_ids,
+)
+from benchmark.datasets.store import read_metadata
+from benchmark.datasets.verifier import verify
+from benchmark.envs.registration import env_id
+
+
+def _status(dataset_id: str, cache_dir: str | None) -> tuple[str, str, str]:
+    folder = dataset_dir(dataset_id, cache_dir)
+    if not (folder / "metadata.json").is_file():
+        return "absent", "–", "–"
+    try:
+        m = read_metadata(folder)
+    except DatasetError:
+        return "broken", "–", "–"
+    return "cached", f"{m['total_episodes']:,}", f"{m['total_steps']:,}"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="recallgrid datasets", description="Expert demonstration datasets of RecallGrid."
+    )
+    p.add_argument(
+        "--cache", default=None, help=f"cache root (default: ${CACHE_ENV} or user cache)"
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list the datasets and whether they are in the cache")
+    b = sub.add_parser("build", help="build datasets into the cache (deterministic)")
+    b.add_argument("id", help="a dataset id or 'all'")
+    b.add_argument("--episodes", type=int, default=DEFAULT_EPISODES)
+    b.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes (default 1: one builds 1,000 episodes in a fraction of a second, and "
+        "starting more costs seconds; worth it for builds of many thousand episodes)",
+    )
+    b.add_argument(
+        "--write-cards",
+        action="store_true",
+        help="also write metadata.json and README.md into the cards folder (datasets/)",
+    )
+    b.add_argument("--cards", default=None, help="cards folder (default: the repo's datasets/)")
+    d = sub.add_parser("download", help="download released datasets into the cache")
+    d.add_argument("id", help="a dataset id or 'all'")
+    d.add_argument("--base-url", default=None, help=f"default: ${URL_ENV} or {DEFAULT_BASE_URL}")
+    d.add_argument("--retries", type=int, default=3)
+    d.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
+    v = sub.add_parser("verify", help="recompute checksums and replay every episode")
+    v.add_argument("id", help="a dataset id or 'all'")
+    v.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
+    e = sub.add_parser("export", help="export a dataset to Minari or MCAP")
+    e.add_argument("id", help="a dataset id")
+    e.add_argument("--format", required=True, choices=("minari", "mcap"))
+    e.add_argument("--output", default=None, help="MCAP file (default: <id as a name>.mcap)")
+    e.add_argument("--force", action="store_true", help="replace an existing Minari dataset")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """``recallgrid datasets list | build | download | verify | export``; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from rich.console import Console
+
+    out, err = Console(), Console(stderr=True)
+    try:
+        if args.command == "list":
+            from rich.table import Table
+
+            t = Table("id", "env", "status", "episodes", "steps")
+            for did in DATASET_IDS:
+                t.add_row(did, env_id(parse_id(did).layout), *_status(did, args.cache))
+            out.print(t)
+            return 0
+        if args.command == "build":
+            for did in resolve_ids(args.id):
+                path = build(did, args.episodes, args.cache, args.workers, progress=True)
+                m = read_metadata(path)
+                out.print(f"built {did}: {m['total_steps']:,} steps in {path}")
+                if args.write_cards:
+                    out.print(f"  card: {write_cards(did, args.cache, args.cards)}")
+            return 0
+        if args.command == "download":
+            for did in resolve_ids(args.id):
+                path = download(
+                    did, args.base_url, args.cache, args.cards, retries=args.retries, progress=True
+                )
+                out.print(f"downloaded {did} to {path}")
+            return 0
+        if args.command == "verify":
+            failed = 0
+            for did in resolve_ids(args.id):
+                rep = verify(did, args.cache, args.cards)
+                if rep.ok:
+                    out.print(f"[green]ok[/green] {did}: " + "; ".join(rep.checks))
+                else:
+                    failed += 1
+                    for p in rep.problems:
+                        err.print(f"[red]FAIL[/red] {did}: {p}")
+            return 1 if failed else 0
+        if args.command == "export":
+            did = parse_id(args.id).id
+            if args.format == "minari":
+                mds = export_minari(did, args.cache, force=args.force)
+                out.print(f"exported {did} to Minari ({mds.total_episodes} episodes)")
+            else:
+                target = args.output or did.replace("/", "_") + ".mcap"
+                out.print(f"exported {did} to {export_mcap(did, target, args.cache)}")
+            return 0
+    except DatasetError as e:
+        err.print(f"error: {e}", markup=False, highlight=False)
+        return 1
+    return 2

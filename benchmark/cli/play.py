@@ -1,0 +1,41 @@
+"""``recallgrid play``: a policy on seeded maps, printed (a quick look, no scoring)."""
+
+from __future__ import annotations
+
+import argparse
+
+from benchmark.cli.console import console
+from benchmark.maps.layouts import LAYOUT_NAMES
+
+
+def run(args: argparse.Namespace) -> int:
+    """Play a policy on seeded maps and print the episodes (a quick look, no scoring)."""
+    from benchmark.envs.env import RecallGridEnv
+    from benchmark.policies.submission import load_policy
+
+    env = RecallGridEnv(args.layout, render_mode="ansi")
+    policy = load_policy(args.policy, env.layout)
+    for k in range(args.episodes):
+        obs, info = env.reset(seed=args.seed + k)
+        if hasattr(policy, "reset"):
+            policy.reset(obs, {**info, "episode": k, "map": env._map})
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, info = env.step(policy.act(obs))
+            total += r
+            done = term or trunc
+        console.print(f"[bold]{args.layout} seed {args.seed + k}[/bold]")
+        console.print(env.render(), markup=False, highlight=False)
+        console.print(
+            f"return {total:.2f}, {'success' if term else 'failure'} in {info['steps']} steps"
+        )
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser("play", help="play a policy on seeded maps and print the episodes")
+    s.add_argument("policy", nargs="?", default="greedy")
+    s.add_argument("--layout", default="maze", choices=LAYOUT_NAMES)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--episodes", type=int, default=2)
+    s.set_defaults(fn=run)

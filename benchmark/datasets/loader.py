@@ -1,0 +1,159 @@
+"""Loading a dataset: its episodes and steps as arrays, every observation key at every step."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from gymnasium import spaces
+
+from benchmark.constants import NUM_ACTIONS
+from benchmark.core.observation import observation_space
+from benchmark.datasets.mirror import download
+from benchmark.datasets.spec import FILES, DatasetError, dataset_dir, layout_of, parse_id
+from benchmark.datasets.store import observations_from_arrow, read_metadata, read_parquet
+from benchmark.maps.layouts import Layout
+
+
+@dataclass
+class Episode:
+    """One stored episode. Step ``k``: saw ``observations[k]``, did ``actions[k]``."""
+
+    episode_id: int
+    seed: int
+    observations: dict[str, np.ndarray]  # key -> (L, ...)
+    final_observation: dict[str, np.ndarray]  # key -> (...): after the last step
+    actions: np.ndarray  # (L,) int64
+    rewards: np.ndarray  # (L,) float64
+    terminations: np.ndarray  # (L,) bool
+    truncations: np.ndarray  # (L,) bool
+    subgoals: np.ndarray  # (L,) int64
+    picked: np.ndarray  # (L,) int64
+    inventory: np.ndarray  # (L,) float64, after each step
+    success: bool
+    optimal_length: int
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+@dataclass
+class Dataset:
+    """A loaded dataset: the two tables, its metadata, and an episode iterator."""
+
+    id: str
+    path: Path
+    metadata: dict[str, Any]
+    steps: pa.Table
+    episodes: pa.Table
+    _columns: dict[str, Any] | None = field(default=None, repr=False)
+
+    @property
+    def layout(self) -> Layout:
+        return layout_of(self.metadata["layout"])
+
+    @cached_property
+    def observation_space(self) -> spaces.Dict:
+        return observation_space(self.layout)
+
+    @property
+    def action_space(self) -> spaces.Discrete:
+        return spaces.Discrete(NUM_ACTIONS)
+
+    def __len__(self) -> int:
+        return self.episodes.num_rows
+
+    def step_arrays(self) -> dict[str, Any]:
+        """Every step column as numpy; ``observation`` as a dict of (S, ...) arrays with every
+        key of the observation space, in its order (the keys fixed within an episode come from
+        the episode table's ``constant_observation``, repeated over the episode's steps)."""
+        if self._columns is None:
+            cols: dict[str, Any] = {
+                c: self.steps.column(c).to_numpy()
+                for c in self.steps.column_names
+                if c != "observation"
+            }
+            per_step = observations_from_arrow(
+                self.steps.column("observation"), self.observation_space
+            )
+            constant = observations_from_arrow(
+                self.episodes.column("constant_observation"), self.observation_space
+            )
+            row = cols["episode_id"]  # episode ids are the episode table's row numbers
+            cols["observation"] = {
+                k: per_step[k] if k in per_step else constant[k][row]
+                for k in self.observation_space.spaces
+            }
+            self._columns = cols
+        return self._columns
+
+    def final_observations(self) -> dict[str, np.ndarray]:
+        """Each episode's observation after its last step: (E, ...) arrays with every key of
+        the observation space (``final_observation`` completed by ``constant_observation``)."""
+        space = self.observation_space
+        final = observations_from_arrow(self.episodes.column("final_observation"), space)
+        constant = observations_from_arrow(self.episodes.column("constant_observation"), space)
+        return {k: final[k] if k in final else constant[k] for k in space.spaces}
+
+    def iter_episodes(self, indices: Sequence[int] | None = None) -> Iterator[Episode]:
+        """The episodes, in order (or those of ``indices``)."""
+        cols = self.step_arrays()
+        lengths = self.episodes.column("length").to_numpy()
+        offsets = np.concatenate([[0], np.cumsum(lengths)])
+        final = self.final_observations()
+        seeds = self.episodes.column("seed").to_numpy()
+        success = self.episodes.column("success").to_numpy()
+        opt = self.episodes.column("optimal_length").to_numpy()
+        for i in range(len(self)) if indices is None else indices:
+            sl = slice(int(offsets[i]), int(offsets[i + 1]))
+            yield Episode(
+                episode_id=int(i),
+                seed=int(seeds[i]),
+                observations={k: v[sl] for k, v in cols["observation"].items()},
+                final_observation={k: v[i] for k, v in final.items()},
+                actions=cols["action"][sl],
+                rewards=cols["reward"][sl],
+                terminations=cols["terminated"][sl],
+                truncations=cols["truncated"][sl],
+                subgoals=cols["subgoal"][sl],
+                picked=cols["picked"][sl],
+                inventory=cols["inventory"][sl],
+                success=bool(success[i]),
+                optimal_length=int(opt[i]),
+            )
+
+    __iter__ = iter_episodes
+
+
+def load(
+    dataset_id: str,
+    cache_dir: str | os.PathLike[str] | None = None,
+    *,
+    download_missing: bool = False,
+    base_url: str | None = None,
+) -> Dataset:
+    """The dataset from the cache (``download_missing=True`` fetches it first if absent).
+
+    Raises ``DatasetError`` naming the file when a file is missing, corrupt or truncated.
+    """
+    spec = parse_id(dataset_id)
+    folder = dataset_dir(spec.id, cache_dir)
+    if download_missing and not (folder / "metadata.json").is_file():
+        download(spec.id, base_url=base_url, cache_dir=cache_dir, progress=True)
+    meta = read_metadata(folder)
+    tables = {}
+    for name in FILES:
+        path = folder / name
+        if path.is_file() and path.stat().st_size != meta["files"][name]["bytes"]:
+            raise DatasetError(
+                f"{path}: {path.stat().st_size} bytes, metadata.json says "
+                f"{meta['files'][name]['bytes']} (truncated?); rebuild or download it again"
+            )
+        tables[name] = read_parquet(path)
+    return Dataset(spec.id, folder, meta, tables["steps.parquet"], tables["episodes.parquet"])

@@ -1,0 +1,31 @@
+"""The random policy: uniform actions, recall included, seeded per episode (the floor)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
+from benchmark.maps.layouts import Layout
+
+
+class RandomPolicy:
+    """Uniform random actions (recall included), seeded per episode for reproducibility."""
+
+    name = "random"
+    privileged = False
+
+    def __init__(self, layout: Layout, seed: int = 0) -> None:
+        self._seed = seed
+        self._rng = np.random.Generator(np.random.PCG64(seed))
+
+    def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
+        episode = int((info or {}).get("episode", 0))
+        self._rng = np.random.Generator(np.random.PCG64([self._seed, episode]))
+
+    def act(self, observation: dict[str, np.ndarray]) -> int:
+        return int(self._rng.integers(NUM_ACTIONS))
+
+    def subgoal(self) -> int:
+        return SUBGOAL_NONE

@@ -1,0 +1,31 @@
+"""Layouts and maps: layout files parsed and compiled, the four value processes, and the map
+generator (one layout and one seed give one map)."""
+
+from __future__ import annotations
+
+from benchmark.maps.generator import Map, generate_map, generate_maps
+from benchmark.maps.layouts import (
+    LAYOUT_NAMES,
+    Board,
+    Layout,
+    LayoutError,
+    format_layout,
+    load_layout,
+    parse_layout,
+)
+from benchmark.maps.values import PROCESSES, quantise
+
+__all__ = [
+    "LAYOUT_NAMES",
+    "PROCESSES",
+    "Board",
+    "Layout",
+    "LayoutError",
+    "Map",
+    "format_layout",
+    "generate_map",
+    "generate_maps",
+    "load_layout",
+    "parse_layout",
+    "quantise",
+]

@@ -1,0 +1,103 @@
+"""Turning a submission string into a policy (this runs inside the policy's own process).
+
+Accepted forms:
+
+- a built-in name: ``random``, ``greedy``, ``optimal`` (privileged: reference only), ``belief``;
+- ``package.module:factory``: an importable factory;
+- ``path/to/file.py:factory``: a factory in a Python file;
+- a saved policy: a directory (or its ``config.json``) holding ``config.json`` that names an
+  architecture (:mod:`benchmark.policies.architectures`) and its weights. Nothing is unpickled.
+
+A factory is called with the :class:`benchmark.maps.layouts.Layout` and returns a policy (see
+:mod:`benchmark.policies.protocol`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from pathlib import Path
+from typing import Any
+
+from benchmark.maps.layouts import Layout
+from benchmark.policies.architectures import CheckpointError, load_checkpoint
+
+BUILTINS = ("random", "greedy", "optimal", "belief")
+
+
+class SubmissionError(ValueError):
+    """A submission that cannot be loaded; the message says why."""
+
+
+def is_privileged(spec: str) -> bool:
+    """Whether a submission string names a privileged (hidden-value reading) built-in."""
+    return spec == "optimal"
+
+
+def display_name(spec: str) -> str:
+    """A short name for tables and file names."""
+    if spec in BUILTINS:
+        return spec
+    p = Path(spec.split(":")[0])
+    return (
+        p.parent.name if p.name == "config.json" else p.stem if p.suffix else spec.replace(":", ".")
+    )
+
+
+def load_policy(spec: str, layout: Layout) -> Any:
+    """The policy a submission string names, or :class:`SubmissionError`."""
+    if spec == "random":
+        from benchmark.experts.random_policy import RandomPolicy
+
+        return RandomPolicy(layout)
+    if spec == "greedy":
+        from benchmark.experts.greedy import GreedyExpert
+
+        return GreedyExpert(layout)
+    if spec == "optimal":
+        from benchmark.experts.optimal import OptimalExpert
+
+        return OptimalExpert(layout)
+    if spec == "belief":
+        from benchmark.experts.belief import BeliefPlanner
+
+        return BeliefPlanner(layout)
+    path = Path(spec)
+    if path.is_dir() or path.name == "config.json" or path.suffix == ".safetensors":
+        try:
+            return load_checkpoint(path, layout)
+        except CheckpointError as e:
+            raise SubmissionError(str(e)) from None
+    target, sep, factory_name = spec.rpartition(":")
+    if not sep or not target or not factory_name:
+        raise SubmissionError(
+            f"submission {spec!r}: expected a built-in ({', '.join(BUILTINS)}), "
+            "'package.module:factory', 'path/to/file.py:factory' or a checkpoint directory"
+        )
+    if target.endswith(".py"):
+        file = Path(target)
+        if not file.exists():
+            raise SubmissionError(f"submission {spec!r}: no file {file}")
+        mod_spec = importlib.util.spec_from_file_location(f"submission_{file.stem}", file)
+        if mod_spec is None or mod_spec.loader is None:
+            raise SubmissionError(f"submission {spec!r}: cannot import {file}")
+        module = importlib.util.module_from_spec(mod_spec)
+        try:
+            mod_spec.loader.exec_module(module)
+        except Exception as e:
+            raise SubmissionError(f"submission {spec!r}: importing {file} failed: {e!r}") from e
+    else:
+        try:
+            module = importlib.import_module(target)
+        except Exception as e:
+            raise SubmissionError(f"submission {spec!r}: cannot import {target}: {e!r}") from e
+    factory = getattr(module, factory_name, None)
+    if not callable(factory):
+        raise SubmissionError(f"submission {spec!r}: {target} has no callable {factory_name!r}")
+    try:
+        policy = factory(layout)
+    except Exception as e:
+        raise SubmissionError(f"submission {spec!r}: {factory_name}(layout) raised {e!r}") from e
+    if not callable(getattr(policy, "act", None)):
+        raise SubmissionError(f"submission {spec!r}: the policy has no act(observation) method")
+    return policy

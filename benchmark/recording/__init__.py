@@ -1,0 +1,43 @@
+"""Episode recordings: each scored episode written to MCAP (Foxglove) and Rerun as it finishes,
+read back exactly, and looked into.
+
+- :mod:`~benchmark.recording.episode`: :class:`EpisodeLog`, one played episode, and its measures;
+- :mod:`~benchmark.recording.schema`: the topics, JSON schemas and board frames of a recording;
+- :mod:`~benchmark.recording.mcap_writer`, :mod:`~benchmark.recording.rrd_writer`: the two files;
+- :mod:`~benchmark.recording.recorder`: :class:`RunRecorder`, both files of one run, ``.part``
+  until published;
+- :mod:`~benchmark.recording.reader`: :func:`read_mcap` and the decoders a plain reader needs;
+- :mod:`~benchmark.recording.inspect`: tables, terminal replay, trajectory pictures, the viewer.
+
+rerun-sdk, foxglove-sdk and mcap are imported only when a file is written or read.
+"""
+
+from __future__ import annotations
+
+from benchmark.recording.episode import EpisodeLog, speed_of_path, subgoal_counts
+from benchmark.recording.reader import (
+    JsonDecoderFactory,
+    decoder_factories,
+    read_header,
+    read_layout,
+    read_mcap,
+)
+from benchmark.recording.recorder import RunRecorder
+from benchmark.recording.schema import JSON_CHANNELS, STEP_NS, board_frames, events, versions
+
+__all__ = [
+    "JSON_CHANNELS",
+    "STEP_NS",
+    "EpisodeLog",
+    "JsonDecoderFactory",
+    "RunRecorder",
+    "board_frames",
+    "decoder_factories",
+    "events",
+    "read_header",
+    "read_layout",
+    "read_mcap",
+    "speed_of_path",
+    "subgoal_counts",
+    "versions",
+]

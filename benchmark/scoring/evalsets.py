@@ -1,0 +1,133 @@
+"""The fixed evaluation sets: 160 maps per layout, materialised, versioned and checksummed.
+
+numpy does not promise its random streams across versions, so each set is committed as data
+(``benchmark/data/evalsets/<layout>-v0.json``: every map with its hidden values and its optimal
+plan) with its SHA-256 in ``SHA256SUMS``. The scorer refuses a set whose checksum differs.
+Evaluation seeds are ``EVAL_SEED_BASE + i``; training data use seeds below ``EVAL_SEED_BASE``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.resources
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from benchmark.envs.registration import VERSION
+from benchmark.experts import optimal_plan
+from benchmark.maps.generator import Map, generate_map
+from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout
+
+EVAL_SEED_BASE = 1_000_000_000
+EVAL_MAPS = 160
+TRAIN_SEED_LIMIT = EVAL_SEED_BASE  # seeds [0, EVAL_SEED_BASE) are for training and datasets
+
+
+class EvalSetError(RuntimeError):
+    """A missing or tampered evaluation set."""
+
+
+@dataclass(frozen=True)
+class EvalSet:
+    """One layout's evaluation maps with their optimal plan lengths."""
+
+    name: str  # e.g. "maze-v0"
+    layout: Layout
+    maps: tuple[Map, ...]
+    optimal_lengths: tuple[int, ...]
+    sha256: str
+
+
+def evalset_name(layout: str) -> str:
+    return f"{layout}-v{VERSION}"
+
+
+def data_dir() -> Path:
+    """Where the committed evaluation sets live (inside the installed package)."""
+    return Path(str(importlib.resources.files("benchmark") / "data" / "evalsets"))
+
+
+def build_evalset_text(layout_name: str, n: int = EVAL_MAPS) -> str:
+    """The canonical JSON text of a layout's evaluation set, regenerated from its seeds."""
+    layout = load_layout(layout_name)
+    maps = []
+    for i in range(n):
+        m = generate_map(layout, EVAL_SEED_BASE + i)
+        plan = optimal_plan(layout, m)
+        maps.append(
+            {
+                "index": i,
+                **m.to_dict(),
+                "optimal_length": len(plan),
+                "optimal_actions": plan.actions.tolist(),
+            }
+        )
+    doc = {
+        "name": evalset_name(layout_name),
+        "layout": layout_name,
+        "layout_sha256": hashlib.sha256(str(layout).encode()).hexdigest(),
+        "seed_base": EVAL_SEED_BASE,
+        "maps": maps,
+    }
+    return json.dumps(doc, indent=None, separators=(",", ":")) + "\n"
+
+
+def read_manifest(directory: Path | None = None) -> dict[str, str]:
+    """file name -> SHA-256 from ``SHA256SUMS``."""
+    path = (directory or data_dir()) / "SHA256SUMS"
+    if not path.exists():
+        raise EvalSetError(f"{path}: missing checksum manifest")
+    out = {}
+    for ln, line in enumerate(path.read_text().splitlines(), start=1):
+        digest, sep, name = line.partition("  ")
+        if not sep or len(digest) != 64:
+            raise EvalSetError(f"{path}:{ln}: expected '<sha256>  <file name>'")
+        out[name] = digest
+    return out
+
+
+def write_evalsets(directory: Path | None = None, n: int = EVAL_MAPS) -> dict[str, str]:
+    """Regenerate every evaluation set and its manifest; returns file name -> SHA-256."""
+    directory = directory or data_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    sums = {}
+    for layout in LAYOUT_NAMES:
+        text = build_evalset_text(layout, n)
+        name = f"{evalset_name(layout)}.json"
+        (directory / name).write_text(text)
+        sums[name] = hashlib.sha256(text.encode()).hexdigest()
+    (directory / "SHA256SUMS").write_text("".join(f"{d}  {k}\n" for k, d in sums.items()))
+    return sums
+
+
+def load_evalset(layout_name: str, directory: Path | None = None) -> EvalSet:
+    """The committed evaluation set of a layout, after checking its SHA-256."""
+    directory = directory or data_dir()
+    name = f"{evalset_name(layout_name)}.json"
+    path = directory / name
+    if not path.exists():
+        raise EvalSetError(f"{path}: no evaluation set for layout {layout_name!r}")
+    raw = path.read_bytes()
+    digest = hashlib.sha256(raw).hexdigest()
+    expected = read_manifest(directory).get(name)
+    if expected is None:
+        raise EvalSetError(f"{path}: not listed in {directory / 'SHA256SUMS'}")
+    if digest != expected:
+        raise EvalSetError(
+            f"{path}: SHA-256 {digest} does not match the manifest's {expected}; "
+            "the evaluation set was modified. Restore it (git checkout) or regenerate it with "
+            "`recallgrid evalsets build` if the change is intended, and bump the version."
+        )
+    doc = json.loads(raw)
+    layout = load_layout(layout_name)
+    if doc["layout_sha256"] != hashlib.sha256(str(layout).encode()).hexdigest():
+        raise EvalSetError(f"{path}: built for another version of layouts/{layout_name}.txt")
+    maps = tuple(Map.from_dict(m) for m in doc["maps"])
+    return EvalSet(
+        name=doc["name"],
+        layout=layout,
+        maps=maps,
+        optimal_lengths=tuple(int(m["optimal_length"]) for m in doc["maps"]),
+        sha256=digest,
+    )

@@ -1,0 +1,173 @@
+"""Playing episodes: one submission on evaluation maps, in a worker of the executor.
+
+Each worker keeps its evaluation set, environment and policy process from one episode to the
+next. The environment lives in the worker and the policy in its own process
+(:mod:`benchmark.scoring.sandbox`), except the privileged optimal expert, which is handed the map.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from benchmark.envs.env import RecallGridEnv, check_action
+from benchmark.policies.submission import is_privileged, load_policy
+from benchmark.recording.episode import EpisodeLog
+from benchmark.scoring.evalsets import EvalSet, data_dir, load_evalset
+from benchmark.scoring.results import versions
+from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """A unit of work: the maps ``indices`` of one layout, played by one submission."""
+
+    policy: str
+    layout: str
+    indices: tuple[int, ...]
+    limits: Limits
+    keep_observations: bool
+
+
+class _InProcess:
+    """A privileged built-in run in the scorer's process (it is handed the map)."""
+
+    def __init__(self, spec: str, evalset: EvalSet) -> None:
+        self.policy = load_policy(spec, evalset.layout)
+        self.subgoals = callable(getattr(self.policy, "subgoal", None))
+        self.alive = True
+
+    def reset(self, observation: dict, info: dict, timeout: float) -> None:
+        self.policy.reset(observation, info)
+
+    def act(self, observation: dict, timeout: float) -> tuple[Any, int | None]:
+        a = self.policy.act(observation)
+        return a, (self.policy.subgoal() if self.subgoals else None)
+
+    def close(self) -> None:
+        pass
+
+
+def play_episode(
+    env: RecallGridEnv, runner: Any, evalset: EvalSet, i: int, chunk: Chunk
+) -> EpisodeLog:
+    m = evalset.maps[i]
+    obs, info = env.reset(options={"map": m})
+    meta = {
+        "layout": chunk.layout,
+        "map_index": i,
+        "map_seed": m.seed,
+        "evalset": evalset.name,
+        "evalset_sha256": evalset.sha256,
+        "policy": chunk.policy,
+        "versions": versions(),
+    }
+    log = EpisodeLog(
+        meta=meta,
+        start_cell=m.start_cell,
+        item_cells=m.item_cells.tolist(),
+        item_types=m.item_types.tolist(),
+        hidden_values=m.values.tolist(),
+        optimal_length=evalset.optimal_lengths[i],
+    )
+    policy_info = {
+        "layout": chunk.layout,
+        "episode": i,
+        "horizon": env.layout.horizon,
+        "goal_score": env.layout.goal_score,
+    }
+    if isinstance(runner, _InProcess):
+        policy_info["map"] = m
+    deadline = time.monotonic() + chunk.limits.episode_timeout
+    try:
+        runner.reset(obs, policy_info, min(chunk.limits.step_timeout, chunk.limits.episode_timeout))
+        while True:
+            budget = min(chunk.limits.step_timeout, deadline - time.monotonic())
+            raw, goal = runner.act(obs, budget)
+            try:
+                action = check_action(raw)
+            except ValueError as e:
+                log.status, log.message = "invalid", f"step {len(log.actions)}: {e}"
+                break
+            if chunk.keep_observations:
+                log.observations.append(obs)
+            obs, reward, terminated, truncated, info = env.step(action)
+            log.add_step(action, reward, goal, info, int(env.state.pos[0]))
+            if terminated or truncated:
+                log.success = bool(terminated)
+                break
+    except PolicyFailure as e:
+        log.status, log.message = e.status, str(e)
+    except Exception as e:  # a privileged in-process policy raising
+        log.status, log.message = "error", repr(e)
+    if chunk.keep_observations:
+        log.observations.append(obs)
+    return log
+
+
+# What a worker process keeps from one episode to the next: the evaluation set and env of the
+# layout it last played, and the policy runner of the (policy, layout, limits) it last served.
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_layout(layout: str) -> tuple[EvalSet, RecallGridEnv]:
+    if _WORKER.get("layout") != layout:
+        evalset = load_evalset(layout)
+        _WORKER.update(layout=layout, evalset=evalset, env=RecallGridEnv(evalset.layout))
+    return _WORKER["evalset"], _WORKER["env"]
+
+
+def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
+    key = (chunk.policy, chunk.layout, chunk.limits)
+    runner = _WORKER.get("runner")
+    old = _WORKER.get("runner_key")
+    if (
+        isinstance(runner, PolicyProcess)
+        and runner.alive
+        and old is not None
+        and old != key
+        and old[::2] == key[::2]  # the same submission and limits, another layout
+    ):
+        runner.switch(chunk.layout)
+        _WORKER["runner_key"] = key
+    if runner is not None and (_WORKER["runner_key"] != key or not runner.alive):
+        close_runners()
+        runner = None
+    if runner is None:
+        if not _WORKER.get("finalizer"):  # close the policy process when this process exits
+            import multiprocessing.util
+
+            multiprocessing.util.Finalize(None, close_runners, exitpriority=10)
+            _WORKER["finalizer"] = True
+        if is_privileged(chunk.policy):
+            runner = _InProcess(chunk.policy, evalset)
+        else:
+            runner = PolicyProcess(chunk.policy, chunk.layout, chunk.limits, data_dir())
+        _WORKER.update(runner=runner, runner_key=key)
+    return runner
+
+
+def close_runners() -> None:
+    """Close the policy process this process keeps for the next episode, if any."""
+    runner = _WORKER.pop("runner", None)
+    _WORKER.pop("runner_key", None)
+    if runner is not None:
+        runner.close()
+
+
+def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
+    evalset, env = _worker_layout(chunk.layout)
+    return [
+        play_episode(env, _worker_runner(chunk, evalset), evalset, i, chunk) for i in chunk.indices
+    ]
+
+
+def check_submission(policy: str, layout: str = "maze", limits: Limits | None = None) -> None:
+    """Load the submission once in its own process; raise ``PolicyFailure`` if it cannot load."""
+    if is_privileged(policy):
+        from benchmark.maps.layouts import load_layout
+
+        load_policy(policy, load_layout(layout))
+        return
+    PolicyProcess(policy, layout, limits or Limits(), data_dir()).close()

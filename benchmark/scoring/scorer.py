@@ -1,0 +1,166 @@
+"""The scorer: any submitted policy on the fixed evaluation sets, with the paper's metrics.
+
+Episodes run one by one through the executor (local processes by default): each worker process
+keeps its evaluation set, environment and policy process from one episode to the next. The
+environment lives in the scorer's process and the policy in its own
+(:mod:`benchmark.scoring.sandbox`), except the privileged optimal expert, which is handed the
+map. Results go to ``OUT/summary.json`` and ``OUT/episodes.parquet``; recordings to
+``OUT/recordings/``, written episode by episode in map order as they finish.
+
+A killed run resumes from its recordings (:mod:`benchmark.scoring.resume`).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from benchmark.executor import get_executor
+from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.policies.submission import display_name, is_privileged
+from benchmark.recording.episode import EpisodeLog
+from benchmark.scoring.evalsets import EVAL_MAPS, EvalSet, load_evalset
+from benchmark.scoring.metrics import summarize
+from benchmark.scoring.play import Chunk, check_submission, close_runners, score_chunk
+from benchmark.scoring.results import LayoutResult, versions, write_results
+from benchmark.scoring.resume import Plan, partial_files, recover, run_meta, run_name
+from benchmark.scoring.sandbox import Limits
+
+
+def score(
+    policy: str,
+    layout: str = "all",
+    out: Path | str | None = None,
+    episodes: int | None = None,
+    workers: int | None = None,
+    limits: Limits | None = None,
+    record: bool = True,
+    quiet: bool = False,
+    resume: bool = False,
+) -> dict[str, Any]:
+    """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
+
+    With ``out`` the summary, a per-episode Parquet table and (if ``record``) the recordings are
+    written there. ``resume`` continues a killed run from its recordings in ``out`` (see the
+    module docstring); it raises :class:`ResumeError` if they are of another run, and so does a
+    fresh run that finds an unfinished one there. Raises ``PolicyFailure`` if the submission
+    cannot be loaded at all.
+    """
+    layouts = list(LAYOUT_NAMES) if layout == "all" else [layout]
+    for lay in layouts:
+        if lay not in LAYOUT_NAMES:
+            raise ValueError(
+                f"unknown layout {lay!r}: expected one of {', '.join(LAYOUT_NAMES)} or all"
+            )
+    n = EVAL_MAPS if episodes is None else episodes
+    if not 1 <= n <= EVAL_MAPS:
+        raise ValueError(f"episodes must be within 1-{EVAL_MAPS}, got {n}")
+    if resume and (out is None or not record):
+        raise ValueError("resume continues from the recordings: it needs out and record=True")
+    limits = limits or Limits()
+    out_dir = Path(out) if out is not None else None
+    rec_dir = out_dir / "recordings" if (record and out_dir is not None) else None
+    evalsets = {lay: load_evalset(lay) for lay in layouts}
+    plans = {}
+    for lay in layouts:  # every layout is checked before any is played
+        meta = run_meta(policy, lay, evalsets[lay], n, limits)
+        name = run_name(policy, lay)
+        plans[lay] = recover(rec_dir, name, meta, resume) if rec_dir else Plan(name, meta)
+    executor = get_executor(workers)
+    if any(len(p.recovered) < n for p in plans.values()):
+        check_submission(policy, layouts[0], limits)
+    results = []
+    try:
+        for lay in layouts:
+            logs = _run_layout(executor, plans[lay], evalsets[lay], rec_dir, limits, quiet)
+            summary = summarize([e.record() for e in logs])
+            summary.update({"evalset": evalsets[lay].name, "evalset_sha256": evalsets[lay].sha256})
+            results.append(LayoutResult(lay, summary, logs))
+    finally:
+        executor.close()
+        close_runners()  # the serial executor's, kept in this process
+    doc = {
+        "policy": policy,
+        "name": display_name(policy),
+        "privileged": is_privileged(policy),
+        "versions": versions(),
+        "layouts": {r.layout: r.summary for r in results},
+    }
+    if out_dir is not None:
+        write_results(out_dir, doc, results)
+    return doc
+
+
+def _run_layout(
+    executor: Any,
+    plan: Plan,
+    evalset: EvalSet,
+    rec_dir: Path | None,
+    limits: Limits,
+    quiet: bool,
+) -> list[EpisodeLog]:
+    """Every episode of one layout in map order: recovered ones, then played ones, recorded."""
+    meta, n = plan.meta, plan.meta["episodes"]
+    if plan.done:
+        return [plan.recovered[i] for i in range(n)]
+    missing = [i for i in range(n) if i not in plan.recovered]
+    if plan.recovered and not quiet:
+        print(
+            f"resuming {plan.name}: {len(plan.recovered)} of {n} episodes recovered from "
+            f"{', '.join(str(p) for p in plan.sources)}; playing {len(missing)}",
+            file=sys.stderr,
+        )
+    recorder = None
+    kept: list[Path] = []  # what was read: deleted once the new recordings are published
+    if rec_dir is not None:
+        for p in plan.sources:
+            if p.name == f"{plan.name}.mcap.part":  # free the name for the new recording
+                numbers = [
+                    int(q.name.rsplit(".", 1)[1])
+                    for q in partial_files(rec_dir, plan.name)
+                    if q != p
+                ]
+                p = p.rename(p.with_name(f"{p.name}.{1 + max(numbers, default=0)}"))
+            kept.append(p)
+        recorder = _recorder(rec_dir, plan.name, meta, evalset)
+    chunks = [
+        Chunk(meta["policy"], meta["layout"], (i,), limits, rec_dir is not None) for i in missing
+    ]
+    played = iter(
+        executor.map(
+            score_chunk,
+            chunks,
+            desc=None if quiet else f"{display_name(meta['policy'])} {meta['layout']}",
+        )
+    )
+    logs: list[EpisodeLog] = []
+    try:
+        for i in range(n):
+            if i in plan.recovered:
+                log = plan.recovered[i]
+            else:
+                (log,) = next(played)
+            if recorder is not None:
+                recorder.add_episode(log)
+            logs.append(log)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()  # the .part files are finished, and kept for --resume
+        raise
+    finally:
+        close = getattr(played, "close", None)
+        if close is not None:
+            close()
+    if recorder is not None:
+        recorder.close()  # publishes <run>.mcap and <run>.rrd
+        for p in kept:
+            if p.name != f"{plan.name}.mcap":  # (that one is the new recording now)
+                p.unlink(missing_ok=True)
+    return logs
+
+
+def _recorder(rec_dir: Path, name: str, meta: dict[str, Any], evalset: EvalSet) -> Any:
+    from benchmark.recording import RunRecorder
+
+    return RunRecorder(rec_dir, name, meta, layout=evalset.layout)
