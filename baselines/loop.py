@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +76,11 @@ class Run:
 
     # ---- shared
 
-    def run(self, stop_at: int | None = None) -> Path:
-        """Train to the end (or to step ``stop_at``, leaving a resumable run); the folder."""
+    def run(self, stop_at: int | None = None, force: bool = False) -> Path:
+        """Train to the end (or to step ``stop_at``, leaving a resumable run); the folder.
+
+        A folder holding a stopped run needs ``cfg.resume``, and one holding a finished
+        checkpoint ``force`` (to overwrite it): neither is ever replaced silently."""
         cfg = self.cfg
         if cfg.resume:
             self.load_state_dict(checkpoints.load_resume(self.folder))
@@ -84,6 +88,13 @@ class Run:
             raise ConfigError(
                 f"{self.folder}: holds a stopped run; pass --resume to continue it, or choose "
                 "another --out"
+            )
+        elif not force and any(
+            (self.folder / name).exists() for name in (checkpoints.CONFIG, checkpoints.WEIGHTS)
+        ):
+            raise ConfigError(
+                f"{self.folder}: holds a finished checkpoint; pass --force to overwrite it, or "
+                "choose another --out"
             )
         self.prepare()
         t0 = time.perf_counter() - self.elapsed
@@ -209,3 +220,8 @@ def write_curves(folder: Path, rows: list[dict[str, Any]], title: str) -> None:
     fig.tight_layout()
     fig.savefig(folder / "curves.png", dpi=80)
     plt.close(fig)
+
+
+def config_of(args: Any, cls: type) -> Any:
+    """The ``cls`` config of parsed command-line ``args`` (a subclass adding CLI-only flags)."""
+    return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})

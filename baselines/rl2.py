@@ -465,12 +465,22 @@ def load_rl2(folder: Path, config: dict[str, Any], layout: Layout) -> RL2Policy:
     return RL2Policy(layout, net, name=f"RL² seed {cfg.seed}")
 
 
+@dataclass
+class RL2Args(RL2Config):
+    """Train the RL² agent (GRU policy, PPO) on one layout with one seed."""
+
+    force: bool = False
+    """Overwrite a finished checkpoint in ``out`` (without it, training there is refused)."""
+
+
 def cli_main(argv: list[str]) -> int:
     import tyro
 
+    from baselines.loop import config_of
+
     try:
-        cfg = tyro.cli(RL2Config, args=argv, prog="recallgrid train rl2")
-        folder = RL2Trainer(cfg).run()
+        args = tyro.cli(RL2Args, args=argv, prog="recallgrid train rl2")
+        folder = RL2Trainer(config_of(args, RL2Config)).run(force=args.force)
     except ConfigError as e:
         print(f"recallgrid train rl2: {e}", file=sys.stderr)
         return 2

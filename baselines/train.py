@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from baselines import checkpoints
 from baselines.agent import Controller
 from baselines.features import upper_dim
-from baselines.loop import Run
+from baselines.loop import Run, config_of
 from baselines.maps import Validation, training_maps
 from baselines.methods import ConfigError, TrainConfig
 from baselines.networks import RND, masked
@@ -398,9 +398,18 @@ class Trainer(Run):
                 self.seg[k][...] = v
 
 
-def train(cfg: TrainConfig, progress: bool = True) -> Path:
-    """Run ``cfg`` to the end; returns the checkpoint folder."""
-    return Trainer(cfg, progress).run()
+def train(cfg: TrainConfig, progress: bool = True, force: bool = False) -> Path:
+    """Run ``cfg`` to the end; returns the checkpoint folder (``force``: overwrite a finished
+    checkpoint there)."""
+    return Trainer(cfg, progress).run(force=force)
+
+
+@dataclass
+class TrainArgs(TrainConfig):
+    """Train one of the paper's hierarchical DQN methods on one layout with one seed."""
+
+    force: bool = False
+    """Overwrite a finished checkpoint in ``out`` (without it, training there is refused)."""
 
 
 def cli_main(argv: list[str]) -> int:
@@ -412,8 +421,8 @@ def cli_main(argv: list[str]) -> int:
         return rl2_main(argv[1:])
 
     try:
-        cfg = tyro.cli(TrainConfig, args=argv, prog="recallgrid train")
-        folder = train(cfg)
+        args = tyro.cli(TrainArgs, args=argv, prog="recallgrid train")
+        folder = train(config_of(args, TrainConfig), force=args.force)
     except ConfigError as e:
         print(f"recallgrid train: {e}", file=sys.stderr)
         return 2

@@ -98,6 +98,27 @@ def batched_steps_per_s(batch: int, layout: str = "maze", seconds: float = 2.0) 
     return n / (time.process_time() - t)
 
 
+def vector_env_steps_per_s(
+    mode: str = "NEXT_STEP", num_envs: int = 4096, env_id: str = "RecallGrid/Cross-v0"
+) -> float:
+    """Steps per second (CPU time) of ``gym.make_vec`` over the core, random actions through two
+    whole episodes of every slot, autoresets included; as gymnasium's ``benchmark_vector_step``
+    counts, a NEXT_STEP slot's reset step is not a step."""
+    venv = gym.make_vec(
+        env_id, num_envs, vectorization_mode="vector_entry_point", autoreset_mode=mode
+    )
+    venv.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 5, (2 * venv.unwrapped.layout.horizon, num_envs))
+    venv.step(actions[0])  # compile or load the compiled kernel
+    venv.reset(seed=0)
+    n, waiting, t = 0, 0, time.process_time()
+    for a in actions:
+        _, _, term, trunc, _ = venv.step(a)
+        n += num_envs - waiting
+        waiting = int(np.count_nonzero(term | trunc)) if mode == "NEXT_STEP" else 0
+    return n / (time.process_time() - t)
+
+
 def optimal_seconds(layout: str, maps: int = 160) -> float:
     lay = load_layout(layout)
     ms = [generate_map(lay, 1_000_000_000 + i) for i in range(maps)]
@@ -121,6 +142,9 @@ def main() -> None:
     print(f"generate_map, us per map: {gen} (CPU time, best of 5)")
     for b in (1, 64, 4096):
         print(f"batched core, batch {b:>4}: {batched_steps_per_s(b):,.0f} steps/s (CPU time)")
+    for mode in ("NEXT_STEP", "SAME_STEP"):
+        v = vector_env_steps_per_s(mode)
+        print(f"vector env, 4096 Cross-v0 envs, {mode}, whole episodes: {v:,.0f} steps/s")
     for lay in LAYOUT_NAMES:
         s = optimal_seconds(lay)
         print(f"optimal expert {lay:>16}: 160 maps in {s:.3f} s ({160 / s:,.0f} maps/s)")

@@ -568,7 +568,7 @@ def test_cli__list_build_verify_export(
     capsys.readouterr()
     assert datasets_main(["--cache", cache, "verify", OPTIMAL]) == 1
     assert "metadata.json missing" in capsys.readouterr().err
-    assert datasets_main(["--cache", cache, "build", "recallgrid/nope/greedy-v0"]) == 1
+    assert datasets_main(["--cache", cache, "build", "recallgrid/nope/greedy-v0"]) == 2
     assert "unknown dataset" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         datasets_main(["export", GREEDY, "--format", "csv"])

@@ -147,6 +147,13 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+def without_rrd_digests(doc):
+    """A summary without its Rerun files' digests: a Rerun file is never the same bytes twice
+    (its rows carry fresh ids)."""
+    files = {k: v for k, v in doc.get("files", {}).items() if not k.endswith(".rrd")}
+    return {**doc, "files": files}
+
+
 def _cli(tmp, out, layout, n, workers, *flags, kill_at=-1, played="played"):
     """Run ``recallgrid score`` of the interrupting policy in a new session; its exit code."""
     env = dict(
@@ -156,7 +163,8 @@ def _cli(tmp, out, layout, n, workers, *flags, kill_at=-1, played="played"):
         RECALLGRID_TEST_MARKER=str(tmp / "killed"),
     )
     argv = [sys.executable, "-c", SCORER, "score", INTERRUPT, "--layout", layout]
-    argv += ["--episodes", str(n), "--workers", str(workers), "--out", str(out), *flags]
+    argv += ["--episodes", str(n), "--workers", str(workers), "--out", str(out), "--no-sandbox"]
+    argv += flags
     log = tmp / f"{played}.log"
     with open(log, "wb") as f:  # a file, not a pipe: the orphans of a killed scorer hold it
         p = subprocess.Popen(
@@ -175,10 +183,13 @@ def _played(path):
 
 
 def _same_outputs(a, b, name):
-    """Two score folders hold the same results and recordings."""
-    assert json.loads((a / "summary.json").read_text()) == json.loads(
-        (b / "summary.json").read_text()
-    )
+    """Two score folders hold the same results and recordings (a Rerun file is never the same
+    bytes twice: its rows carry fresh ids, so their digests are left out)."""
+
+    def summary(folder):
+        return without_rrd_digests(json.loads((folder / "summary.json").read_text()))
+
+    assert summary(a) == summary(b)
     rows_a = pq.read_table(a / "episodes.parquet").to_pylist()
     assert rows_a == pq.read_table(b / "episodes.parquet").to_pylist()
     meta_a, eps_a, trunc_a = read_mcap(a / "recordings" / f"{name}.mcap")
@@ -203,15 +214,19 @@ def _same_outputs(a, b, name):
 
 
 def test_resume__a_killed_run_resumes_to_what_a_clean_run_writes(tmp_path):
-    """One worker: the policy kills the scorer (SIGKILL) at the start of map 3 of 8."""
+    """One worker: the policy kills the scorer (SIGKILL) at the start of map 3 of 8. Maps are
+    played in a shuffled order and recorded in map order: what is recorded is the run of maps
+    0, 1, ... that had all finished."""
     out, clean, name = tmp_path / "run", tmp_path / "clean", "interrupt-cross"
     rc, text = _cli(tmp_path, out, "cross", 8, 1, kill_at=3, played="played1")
     assert rc == -signal.SIGKILL, text
-    assert _played(tmp_path / "played1") == [0, 1, 2, 3]
+    played = _played(tmp_path / "played1")
+    assert played[-1] == 3 and len(set(played)) == len(played)
+    k = min(set(range(8)) - set(played[:-1]))  # the first map that had not finished
     part = out / "recordings" / f"{name}.mcap.part"
     assert part.exists() and not (out / "recordings" / f"{name}.mcap").exists()
     meta, recovered, truncated = read_mcap(part)
-    assert [e.meta["map_index"] for e in recovered] == [0, 1, 2]
+    assert [e.meta["map_index"] for e in recovered] == list(range(k))
     assert meta["episodes"] == 8 and meta["policy"] == INTERRUPT
 
     # Without --resume the unfinished run is refused, not mixed in nor overwritten.
@@ -222,8 +237,8 @@ def test_resume__a_killed_run_resumes_to_what_a_clean_run_writes(tmp_path):
 
     rc, text = _cli(tmp_path, out, "cross", 8, 1, "--resume", played="played3")
     assert rc == 0, text
-    assert _played(tmp_path / "played3") == [3, 4, 5, 6, 7]  # only the missing maps
-    assert "3 of 8 episodes recovered" in text
+    assert sorted(_played(tmp_path / "played3")) == list(range(k, 8))  # only the missing maps
+    assert f"{k} of 8 episodes recovered" in text
 
     rc, text = _cli(tmp_path, clean, "cross", 8, 1, played="played4")
     assert rc == 0, text
@@ -329,7 +344,8 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
         raise AssertionError(f"played {chunk.indices}")
 
     monkeypatch.setattr(scorer, "score_chunk", no_play)
-    assert score("greedy", "cross", out=tmp_path, resume=True, **kw) == doc
+    again = score("greedy", "cross", out=tmp_path, resume=True, **kw)
+    assert without_rrd_digests(again) == without_rrd_digests(doc)
     assert (rec / "greedy-cross.mcap").read_bytes() == mcap
     assert rrd_rows(rec / "greedy-cross.rrd") == rrd
     assert sorted(p.name for p in rec.iterdir()) == ["greedy-cross.mcap", "greedy-cross.rrd"]
@@ -342,7 +358,7 @@ def test_policy_process__switches_layout_without_a_new_process():
     from benchmark.core.rules import init_state
     from benchmark.experts import GreedyExpert
 
-    proc = PolicyProcess("greedy", "maze", Limits(), data_dir())
+    proc = PolicyProcess("greedy", "maze", Limits())
     try:
         pid = proc._proc.pid
         proc.switch("cross")
@@ -350,7 +366,7 @@ def test_policy_process__switches_layout_without_a_new_process():
         layout = load_layout("cross")
         m = load_evalset("cross").maps[0]
         obs = {k: v[0] for k, v in observe(init_state(layout, [m])).items()}
-        proc.reset(obs, {}, 5.0)
+        proc.reset(obs, 5.0)
         action, subgoal = proc.act(obs, 5.0)
         expert = GreedyExpert(layout)
         assert action == expert.act(obs) and subgoal == expert.subgoal()

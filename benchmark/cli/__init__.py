@@ -4,6 +4,9 @@
 ``datasets`` and ``inspect|view|rescore`` parse their own (:mod:`benchmark.cli.datasets`,
 :mod:`benchmark.cli.recordings`). Other packages add commands through the ``recallgrid.commands``
 entry points: ``train`` is the baselines extra's (``baselines.train``), never imported here.
+
+Every user error is one line on stderr naming what was wrong, and exit code 2
+(:mod:`benchmark.cli.parsing`).
 """
 
 from __future__ import annotations
@@ -11,6 +14,8 @@ from __future__ import annotations
 import argparse
 import sys
 from importlib.metadata import EntryPoint, entry_points
+
+from benchmark.cli.parsing import Parser, fail, run_reporting
 
 OWN_PARSERS = {
     "datasets": "expert datasets: list, build, download, verify, export",
@@ -28,11 +33,18 @@ def plugin_commands() -> dict[str, EntryPoint]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser, with the subcommands that parse their arguments here."""
-    from benchmark.cli import evalsets, layout, leaderboard, play, score
+    from benchmark import __version__
+    from benchmark.cli import evalsets, layout, leaderboard, play, score, verify
 
-    p = argparse.ArgumentParser(prog="recallgrid", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    for group in (score, play, leaderboard, evalsets, layout):
+    p = Parser(prog="recallgrid", description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--version",
+        action="version",
+        version=f"recallgrid {__version__}",
+        help="print the recallgrid version and exit",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for group in (score, verify, play, leaderboard, evalsets, layout):
         group.add_parser(sub)
     for name, helptext in OWN_PARSERS.items():
         sub.add_parser(name, help=helptext, add_help=False)
@@ -54,17 +66,14 @@ def main(argv: list[str] | None = None) -> int:
         try:
             command = plugin_commands()[argv[0]].load()
         except ImportError as e:
-            print(f"recallgrid {argv[0]}: cannot load its package: {e}", file=sys.stderr)
-            return 2
+            return fail(f"recallgrid {argv[0]}", f"cannot load its package: {e}")
         return int(command(argv[1:]))
     if argv and argv[0] == "train":
-        print(
-            "recallgrid train needs the baselines extra: pip install 'recallgrid[baselines]'",
-            file=sys.stderr,
+        return fail(
+            "recallgrid train", "needs the baselines extra: pip install 'recallgrid[baselines]'"
         )
-        return 2
     args = build_parser().parse_args(argv)
-    return int(args.fn(args))
+    return run_reporting(f"recallgrid {args.command}", lambda: args.fn(args))
 
 
 __all__ = ["build_parser", "main"]

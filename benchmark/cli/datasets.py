@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from benchmark.cli.parsing import Parser, fail, int_range, new_file, run_reporting, suggest
 from benchmark.datasets.builder import build
 from benchmark.datasets.cards import write_cards
 from benchmark.datasets.exports import export_mcap, export_minari
@@ -36,20 +37,25 @@ def _status(dataset_id: str, cache_dir: str | None) -> tuple[str, str, str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="recallgrid datasets", description="Expert demonstration datasets of RecallGrid."
     )
     p.add_argument(
         "--cache", default=None, help=f"cache root (default: ${CACHE_ENV} or user cache)"
     )
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="ACTION")
     sub.add_parser("list", help="list the datasets and whether they are in the cache")
     b = sub.add_parser("build", help="build datasets into the cache (deterministic)")
     b.add_argument("id", help="a dataset id or 'all'")
-    b.add_argument("--episodes", type=int, default=DEFAULT_EPISODES)
+    b.add_argument(
+        "--episodes",
+        type=int_range(1),
+        default=DEFAULT_EPISODES,
+        help=f"episodes per dataset, >= 1 (default: {DEFAULT_EPISODES:,})",
+    )
     b.add_argument(
         "--workers",
-        type=int,
+        type=int_range(1),
         default=1,
         help="processes (default 1: one builds 1,000 episodes in a fraction of a second, and "
         "starting more costs seconds; worth it for builds of many thousand episodes)",
@@ -63,70 +69,99 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("download", help="download released datasets into the cache")
     d.add_argument("id", help="a dataset id or 'all'")
     d.add_argument("--base-url", default=None, help=f"default: ${URL_ENV} or {DEFAULT_BASE_URL}")
-    d.add_argument("--retries", type=int, default=3)
+    d.add_argument(
+        "--retries", type=int_range(0), default=3, help="retries per file, >= 0 (default: 3)"
+    )
     d.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     v = sub.add_parser("verify", help="recompute checksums and replay every episode")
     v.add_argument("id", help="a dataset id or 'all'")
     v.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     e = sub.add_parser("export", help="export a dataset to Minari or MCAP")
     e.add_argument("id", help="a dataset id")
-    e.add_argument("--format", required=True, choices=("minari", "mcap"))
-    e.add_argument("--output", default=None, help="MCAP file (default: <id as a name>.mcap)")
-    e.add_argument("--force", action="store_true", help="replace an existing Minari dataset")
+    e.add_argument(
+        "--format", required=True, choices=("minari", "mcap"), help="export format: minari or mcap"
+    )
+    e.add_argument(
+        "--output",
+        type=new_file,
+        default=None,
+        help="MCAP file, in an existing folder (default: <id as a name>.mcap)",
+    )
+    e.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing export (the MCAP file or the local Minari dataset)",
+    )
     return p
+
+
+def _check_id(name: str, allow_all: bool) -> str | None:
+    """What is wrong with a dataset id argument, or None."""
+    if name in DATASET_IDS or (allow_all and name == "all"):
+        return None
+    known = [*DATASET_IDS, "all"] if allow_all else list(DATASET_IDS)
+    return (
+        f"argument id: unknown dataset {name!r}{suggest(name, known)} "
+        f"(expected one of {', '.join(known)})"
+    )
 
 
 def main(argv: list[str]) -> int:
     """``recallgrid datasets list | build | download | verify | export``; returns the exit code."""
     args = _parser().parse_args(argv)
+    prog = f"recallgrid datasets {args.command}"
+    problem = _check_id(args.id, args.command != "export") if hasattr(args, "id") else None
+    if problem:
+        return fail(prog, problem)
+    return run_reporting(prog, lambda: _run(args))
+
+
+def _run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     out, err = Console(), Console(stderr=True)
-    try:
-        if args.command == "list":
-            from rich.table import Table
+    if args.command == "list":
+        from rich.table import Table
 
-            t = Table("id", "env", "status", "episodes", "steps")
-            for did in DATASET_IDS:
-                t.add_row(did, env_id(parse_id(did).layout), *_status(did, args.cache))
-            out.print(t)
-            return 0
-        if args.command == "build":
-            for did in resolve_ids(args.id):
-                path = build(did, args.episodes, args.cache, args.workers, progress=True)
-                m = read_metadata(path)
-                out.print(f"built {did}: {m['total_steps']:,} steps in {path}")
-                if args.write_cards:
-                    out.print(f"  card: {write_cards(did, args.cache, args.cards)}")
-            return 0
-        if args.command == "download":
-            for did in resolve_ids(args.id):
-                path = download(
-                    did, args.base_url, args.cache, args.cards, retries=args.retries, progress=True
-                )
-                out.print(f"downloaded {did} to {path}")
-            return 0
-        if args.command == "verify":
-            failed = 0
-            for did in resolve_ids(args.id):
-                rep = verify(did, args.cache, args.cards)
-                if rep.ok:
-                    out.print(f"[green]ok[/green] {did}: " + "; ".join(rep.checks))
-                else:
-                    failed += 1
-                    for p in rep.problems:
-                        err.print(f"[red]FAIL[/red] {did}: {p}")
-            return 1 if failed else 0
-        if args.command == "export":
-            did = parse_id(args.id).id
-            if args.format == "minari":
-                mds = export_minari(did, args.cache, force=args.force)
-                out.print(f"exported {did} to Minari ({mds.total_episodes} episodes)")
+        t = Table("id", "env", "status", "episodes", "steps")
+        for did in DATASET_IDS:
+            t.add_row(did, env_id(parse_id(did).layout), *_status(did, args.cache))
+        out.print(t)
+        return 0
+    if args.command == "build":
+        for did in resolve_ids(args.id):
+            path = build(did, args.episodes, args.cache, args.workers, progress=True)
+            m = read_metadata(path)
+            out.print(f"built {did}: {m['total_steps']:,} steps in {path}")
+            if args.write_cards:
+                out.print(f"  card: {write_cards(did, args.cache, args.cards)}")
+        return 0
+    if args.command == "download":
+        for did in resolve_ids(args.id):
+            path = download(
+                did, args.base_url, args.cache, args.cards, retries=args.retries, progress=True
+            )
+            out.print(f"downloaded {did} to {path}")
+        return 0
+    if args.command == "verify":
+        failed = 0
+        for did in resolve_ids(args.id):
+            rep = verify(did, args.cache, args.cards)
+            if rep.ok:
+                out.print(f"[green]ok[/green] {did}: " + "; ".join(rep.checks))
             else:
-                target = args.output or did.replace("/", "_") + ".mcap"
-                out.print(f"exported {did} to {export_mcap(did, target, args.cache)}")
-            return 0
-    except DatasetError as e:
-        err.print(f"error: {e}", markup=False, highlight=False)
-        return 1
-    return 2
+                failed += 1
+                for p in rep.problems:
+                    err.print(f"[red]FAIL[/red] {did}: {p}")
+        return 1 if failed else 0
+    if args.command == "export":
+        did = parse_id(args.id).id
+        if args.format == "minari":
+            mds = export_minari(did, args.cache, force=args.force)
+            out.print(f"exported {did} to Minari ({mds.total_episodes} episodes)")
+        else:
+            target = args.output or did.replace("/", "_") + ".mcap"
+            path = export_mcap(did, target, args.cache, force=args.force)
+            out.print(f"exported {did} to {path}")
+        return 0
+    raise AssertionError(f"unhandled datasets action {args.command!r}")

@@ -4,23 +4,37 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from benchmark.cli.console import console
+from benchmark.cli.parsing import fail, suggest
+from benchmark.maps.layouts import LAYOUT_NAMES
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.maps.layouts import LayoutError, load_layout
+    from benchmark.maps.layouts import load_layout
 
+    key = args.layout.lower().replace("-", "_")
+    path = Path(args.layout)
+    if key not in LAYOUT_NAMES and not path.exists():
+        return fail(
+            "recallgrid layout",
+            f"argument layout: no layout named {args.layout!r} and no such file"
+            f"{suggest(key, LAYOUT_NAMES)} (expected one of {', '.join(LAYOUT_NAMES)} or a path "
+            "to a layout file)",
+        )
+    if key not in LAYOUT_NAMES and path.is_dir():
+        return fail("recallgrid layout", f"argument layout: expected a file, got the folder {path}")
     try:
-        layout = load_layout(args.layout)
-    except (LayoutError, FileNotFoundError) as e:
-        console.print(f"[red]{e}[/red]")
-        return 1
+        layout = load_layout(args.layout)  # a LayoutError names the file, line and column
+    except UnicodeDecodeError:
+        return fail("recallgrid layout", f"argument layout: {path}: not a text file (UTF-8)")
     sys.stdout.write(str(layout))
     return 0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("layout", help="validate a layout file and print it canonically")
-    s.add_argument("layout", help="built-in name or path")
+    s.add_argument(
+        "layout", help=f"built-in name ({', '.join(LAYOUT_NAMES)}) or path to a layout file"
+    )
     s.set_defaults(fn=run)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from benchmark.cli.console import console
+from benchmark.cli.parsing import int_range
 from benchmark.maps.layouts import LAYOUT_NAMES
 
 
@@ -34,8 +35,22 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("play", help="play a policy on seeded maps and print the episodes")
-    s.add_argument("policy", nargs="?", default="greedy")
-    s.add_argument("--layout", default="maze", choices=LAYOUT_NAMES)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--episodes", type=int, default=2)
+    s.add_argument(
+        "policy",
+        nargs="?",
+        default="greedy",
+        help="built-in name, module:factory, file.py:factory or checkpoint dir (default: greedy)",
+    )
+    s.add_argument(
+        "--layout", default="maze", choices=LAYOUT_NAMES, help="layout to play on (default: maze)"
+    )
+    s.add_argument(
+        "--seed", type=int_range(0), default=0, help="seed of the first map, >= 0 (default: 0)"
+    )
+    s.add_argument(
+        "--episodes",
+        type=int_range(1, 1000),
+        default=2,
+        help="maps to play, seeds S, S+1, ... (1-1000, default: 2)",
+    )
     s.set_defaults(fn=run)

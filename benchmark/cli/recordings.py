@@ -6,12 +6,23 @@ import argparse
 import json
 import math
 import sys
-from pathlib import Path
 from typing import Any
 
+from benchmark.cli.parsing import (
+    Parser,
+    fail,
+    int_range,
+    new_file,
+    non_negative_float,
+    recording_file,
+    run_reporting,
+)
 from benchmark.recording import read_layout, read_mcap
 from benchmark.recording.inspect import draw_png, episode_table, mcap_path, replay, view
+from benchmark.recording.reader import read_header
 from benchmark.scoring.results import rescore
+
+COMMANDS = ("inspect", "view", "rescore")
 
 
 def _json_ready(x: Any) -> Any:
@@ -24,31 +35,56 @@ def _json_ready(x: Any) -> Any:
     return x
 
 
-def main(command: str, argv: list[str]) -> int:
-    """``recallgrid inspect|view|rescore``."""
-    parser = argparse.ArgumentParser(prog=f"recallgrid {command}")
-    parser.add_argument("file", type=Path, help="a run's .mcap or .rrd (also .part files)")
+def _parser(command: str) -> argparse.ArgumentParser:
+    descriptions = {
+        "inspect": "List the episodes of a recording; replay one in the terminal or draw it.",
+        "view": "Open a recording in the Rerun viewer.",
+        "rescore": "Recompute the metrics of a recording (JSON on stdout).",
+    }
+    parser = Parser(prog=f"recallgrid {command}", description=descriptions[command])
+    parser.add_argument(
+        "file", type=recording_file, help="a run's .mcap or .rrd (also .part files)"
+    )
     if command == "inspect":
-        parser.add_argument("--episode", type=int, help="replay this episode in the terminal")
-        parser.add_argument("--png", type=Path, help="draw the episode's trajectory to this PNG")
-        parser.add_argument("--delay", type=float, default=0.1, help="seconds between frames")
+        parser.add_argument(
+            "--episode", type=int_range(0), help="replay this episode (0-based) in the terminal"
+        )
+        parser.add_argument(
+            "--png", type=new_file, help="draw the episode's trajectory to this PNG"
+        )
+        parser.add_argument(
+            "--delay",
+            type=non_negative_float,
+            default=0.1,
+            help="seconds between frames, >= 0 (default: 0.1)",
+        )
         parser.add_argument("--no-replay", action="store_true", help="with --png: only draw")
-    elif command not in ("view", "rescore"):
-        raise ValueError(f"unknown command {command!r}: expected inspect, view or rescore")
-    args = parser.parse_args(argv)
-    if not args.file.exists():
-        print(f"recallgrid {command}: no such file: {args.file}", file=sys.stderr)
-        return 2
-    if command == "view":
-        return view(args.file)
+    return parser
+
+
+def _run(command: str, args: argparse.Namespace) -> int:
+    prog = f"recallgrid {command}"
     path = mcap_path(args.file)
-    if command == "rescore":
-        print(json.dumps(_json_ready(rescore(path)), indent=2, sort_keys=True))
-        return 0
+    if command == "view":
+        if args.file.name.endswith((".mcap", ".mcap.part")):
+            try:
+                read_header(args.file)
+            except ValueError as e:
+                return fail(prog, f"argument file: {e}")
+        return view(args.file)
+    if not path.exists():
+        return fail(prog, f"argument file: {args.file} has no .mcap beside it ({path})")
+    try:
+        read_header(path)  # a ValueError if it is not a RecallGrid recording
+        if command == "rescore":
+            print(json.dumps(_json_ready(rescore(path)), indent=2, sort_keys=True))
+            return 0
+        run_meta, episodes, truncated = read_mcap(path)
+    except ValueError as e:  # not a RecallGrid recording
+        return fail(prog, f"argument file: {e}")
 
     from rich.console import Console
 
-    run_meta, episodes, truncated = read_mcap(path)
     console = Console() if sys.stdout.isatty() else Console(width=200)  # no cut columns in pipes
     if args.episode is None and args.png is None:
         console.print(episode_table(episodes, title=f"{path.name}: {json.dumps(run_meta)}"))
@@ -57,8 +93,9 @@ def main(command: str, argv: list[str]) -> int:
         return 0
     k = 0 if args.episode is None else args.episode
     if not 0 <= k < len(episodes):
-        print(f"recallgrid inspect: no episode {k} ({len(episodes)} in {path})", file=sys.stderr)
-        return 2
+        return fail(
+            prog, f"argument --episode: no episode {k} ({len(episodes)} complete in {path})"
+        )
     layout = read_layout(path)
     if args.png is not None:
         draw_png(layout, episodes[k], args.png)
@@ -67,3 +104,11 @@ def main(command: str, argv: list[str]) -> int:
             return 0
     replay(layout, episodes[k], delay=args.delay)
     return 0
+
+
+def main(command: str, argv: list[str]) -> int:
+    """``recallgrid inspect|view|rescore``; returns the exit code."""
+    if command not in COMMANDS:
+        raise ValueError(f"unknown command {command!r}: expected inspect, view or rescore")
+    args = _parser(command).parse_args(argv)
+    return run_reporting(f"recallgrid {command}", lambda: _run(command, args))

@@ -3,43 +3,43 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from benchmark.cli.console import console
+from benchmark.cli.parsing import fail, int_range, out_dir, positive_float
 from benchmark.maps.layouts import LAYOUT_NAMES
 
 
-def run(args: argparse.Namespace) -> int:
-    from benchmark.scoring import ResumeError, format_table, score
-    from benchmark.scoring.sandbox import Limits, PolicyFailure
+def episodes_arg(text: str) -> int:
+    """An argparse ``type``: a number of maps, 1 to the size of an evaluation set."""
+    from benchmark.scoring import EVAL_MAPS  # the scorer is imported only when needed
 
+    return int_range(1, EVAL_MAPS)(text)
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmark.scoring import Limits, format_table, score
+
+    if args.resume and args.evalset == "fresh":
+        return fail("recallgrid score", "--resume: a fresh evaluation set cannot be resumed")
     if args.resume and (args.out is None or args.no_record):
-        console.print("[red]--resume needs --out and the recordings (no --no-record)[/red]")
-        return 2
+        return fail("recallgrid score", "--resume: needs --out and the recordings (no --no-record)")
     limits = Limits(
         step_timeout=args.step_timeout,
         episode_timeout=args.episode_timeout,
         memory_mb=args.memory_mb,
     )
-    try:
-        doc = score(
-            args.policy,
-            args.layout,
-            out=args.out,
-            episodes=args.episodes,
-            workers=args.workers,
-            limits=limits,
-            record=not args.no_record,
-            resume=args.resume,
-        )
-    except PolicyFailure as e:
-        console.print(f"[red]refused:[/red] {e}")
-        return 2
-    except ResumeError as e:
-        from rich.markup import escape
-
-        console.print(f"[red]not resumed:[/red] {escape(str(e))}", highlight=False)
-        return 2
+    doc = score(
+        args.policy,
+        args.layout,
+        out=args.out,
+        episodes=args.episodes,
+        workers=args.workers,
+        limits=limits,
+        record=not args.no_record,
+        resume=args.resume,
+        sandbox=not args.no_sandbox,
+        evalset=args.evalset,
+    )
     console.print(format_table(doc))
     if args.out:
         console.print(f"results in {args.out}/summary.json and {args.out}/episodes.parquet")
@@ -51,16 +51,51 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "policy", help="built-in name, module:factory, file.py:factory or checkpoint dir"
     )
-    s.add_argument("--layout", default="all", choices=[*LAYOUT_NAMES, "all"])
     s.add_argument(
-        "--out", type=Path, default=None, help="folder for summary, episodes, recordings"
+        "--layout",
+        default="all",
+        choices=[*LAYOUT_NAMES, "all"],
+        help="layout to score on, or 'all' (default: all)",
     )
-    s.add_argument("--episodes", type=int, default=None, help="first N maps of each set (all 160)")
-    s.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
-    s.add_argument("--step-timeout", type=float, default=5.0, help="seconds per action")
-    s.add_argument("--episode-timeout", type=float, default=120.0, help="seconds per episode")
-    s.add_argument("--memory-mb", type=int, default=4096, help="policy process memory limit")
+    s.add_argument(
+        "--out", type=out_dir, default=None, help="folder for summary, episodes, recordings"
+    )
+    s.add_argument(
+        "--episodes",
+        type=episodes_arg,
+        default=None,
+        help="first N maps of each set, 1 to the set's size (default: all)",
+    )
+    s.add_argument(
+        "--workers", type=int_range(1), default=None, help="worker processes (default: CPUs)"
+    )
+    s.add_argument(
+        "--step-timeout", type=positive_float, default=5.0, help="seconds per action (> 0)"
+    )
+    s.add_argument(
+        "--episode-timeout",
+        type=positive_float,
+        default=120.0,
+        help="seconds per episode (> 0)",
+    )
+    s.add_argument(
+        "--memory-mb", type=int_range(1), default=4096, help="policy process memory limit in MB"
+    )
     s.add_argument("--no-record", action="store_true", help="write no MCAP/Rerun recordings")
+    s.add_argument(
+        "--evalset",
+        default="public",
+        choices=["public", "fresh"],
+        help="public: the committed -v0 sets; fresh: maps drawn now from a secret, committed to "
+        "in OUT/commitment.json before the first episode and revealed in summary.json after the "
+        "last (check with `recallgrid verify OUT`)",
+    )
+    s.add_argument(
+        "--no-sandbox",
+        action="store_true",
+        help="run the policy without the kernel sandbox: trusted local code only (the summary "
+        "says so); needed where user namespaces, Landlock or seccomp are unavailable",
+    )
     s.add_argument(
         "--resume",
         action="store_true",

@@ -8,6 +8,7 @@ observations through :func:`observe`.
 from __future__ import annotations
 
 import functools
+import hashlib
 import operator
 
 import numpy as np
@@ -98,8 +99,12 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
     }
 
 
-def _record_dtype(space: spaces.Dict) -> np.dtype:
-    """One observation as a C record: the 8-byte fields first, so that every field is aligned."""
+def record_dtype(layout: Layout) -> np.dtype:
+    """One observation as a C record: the 8-byte fields first, so that every field is aligned.
+
+    The single env keeps its observation in one such record, and the scorer sends observations
+    to a policy's process as its bytes (:mod:`benchmark.policies.wire`)."""
+    space = observation_space(layout)
     fields = [(k, np.dtype(space[k].dtype), space[k].shape) for k in OBS_KEYS]
     fields.sort(key=lambda f: -f[1].itemsize)  # stable: OBS_KEYS order within a size
     return np.dtype(fields)
@@ -117,7 +122,7 @@ class SlotObserver:
     """
 
     def __init__(self, layout: Layout) -> None:
-        self._dtype = _record_dtype(observation_space(layout))
+        self._dtype = record_dtype(layout)
         self._bytes = bytearray(self._dtype.itemsize)
         self._bind()
 
@@ -169,3 +174,17 @@ class SlotObserver:
             "goal": goal,
             "steps": steps,
         }
+
+
+def observation_seed(observation: dict[str, np.ndarray]) -> int:
+    """A 63-bit seed for a policy's own randomness, from the first observation of an episode.
+
+    The same map gives the same seed on any machine, and no map identity is needed: built-in
+    policies that draw random numbers (random, belief) seed themselves with it, so that their
+    scores are reproducible though the scorer tells no policy which map it plays.
+    """
+    h = hashlib.blake2b(digest_size=8)
+    for key in ("history", "position", "item_positions", "item_types"):
+        v = np.asarray(observation[key])
+        h.update(np.ascontiguousarray(v, v.dtype.newbyteorder("<")).tobytes())
+    return int.from_bytes(h.digest(), "little") >> 1

@@ -28,7 +28,9 @@ def export_minari(
     ds = load(dataset_id, cache_dir)
     if ds.id in minari.list_local_datasets():
         if not force:
-            raise DatasetError(f"Minari already has a local dataset {ds.id!r}; pass --force")
+            raise DatasetError(
+                f"Minari already has a local dataset {ds.id!r}: pass --force to replace it"
+            )
         minari.delete_dataset(ds.id)
     buffers = []
     for ep in ds.iter_episodes():
@@ -106,14 +108,19 @@ def export_mcap(
     dataset_id: str,
     output: str | os.PathLike[str],
     cache_dir: str | os.PathLike[str] | None = None,
+    force: bool = False,
 ) -> Path:
     """The dataset as one .mcap file: JSON messages on ``/episode`` (one an episode, at its
     start) and ``/step`` (one a step), on a synthetic clock; the metadata as an MCAP metadata
-    record ``recallgrid.dataset``."""
+    record ``recallgrid.dataset``. An existing ``output`` is replaced only with ``force``."""
     from mcap.writer import Writer
 
-    ds = load(dataset_id, cache_dir)
     out = Path(output)
+    if out.exists() and not force:
+        raise DatasetError(
+            f"{out}: exists; pass --force to overwrite it, or choose another --output"
+        )
+    ds = load(dataset_id, cache_dir)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from benchmark.maps.layouts import load_layout
+
 # id name -> built-in layout name
 ENV_LAYOUTS = {
     "Maze": "maze",
@@ -25,7 +27,14 @@ def env_id(layout: str) -> str:
 
 
 def register_envs() -> None:
-    """Register ``RecallGrid/<Layout>-v0`` for the four built-in layouts (idempotent)."""
+    """Register ``RecallGrid/<Layout>-v0`` for the four built-in layouts (idempotent).
+
+    ``max_episode_steps`` is the layout's horizon, which the env enforces itself: the
+    ``TimeLimit`` that ``gym.make`` then adds truncates at the same step as the env (it also sets
+    ``truncated`` on an episode that reaches the goal on exactly its last step, as gymnasium's
+    ``TimeLimit`` always does); ``gym.make(..., max_episode_steps=-1)`` leaves it out.
+    ``gym.make_vec`` passes it to the vector env, which accepts only the horizon.
+    """
     for name, layout in ENV_LAYOUTS.items():
         id_ = f"RecallGrid/{name}-v{VERSION}"
         if id_ in gym.registry:
@@ -35,4 +44,5 @@ def register_envs() -> None:
             entry_point="benchmark.envs.env:RecallGridEnv",
             vector_entry_point="benchmark.envs.vector:RecallGridVectorEnv",
             kwargs={"layout": layout},
+            max_episode_steps=load_layout(layout).horizon,
         )

@@ -15,8 +15,9 @@ costed honestly; after it, each scenario is solved in hindsight. That is what ma
 arm and recalling after a low reveal look right on the unbalanced cross, where a plain per-step
 hindsight planner, which believes it already knows the jackpot, would wait at the start.
 
-The planner reads nothing but the observation, the public layout and ``info["map_seed"]`` (to
-seed its scenario sampling), so it can be scored like any submission.
+The planner reads nothing but the observation and the public layout; it seeds its scenario
+sampling from the first observation (:func:`benchmark.core.observation.observation_seed`), so it
+can be scored like any submission and its scores are reproducible.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numba
 import numpy as np
 
 from benchmark.constants import NUM_TYPES, SUBGOAL_NONE, SUBGOAL_RECALL
+from benchmark.core.observation import observation_seed
 from benchmark.experts.beliefs import Prediction, predict, sample_scenarios
 from benchmark.maps.layouts import Layout
 
@@ -226,9 +228,9 @@ class BeliefPlanner:
     # The protocol -----------------------------------------------------------------------------
 
     def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
-        map_seed = int((info or {}).get("map_seed", (info or {}).get("episode", 0)))
+        episode_seed = observation_seed(observation)  # no map identity needed
         self._rng = np.random.Generator(
-            np.random.PCG64(np.random.SeedSequence([self.seed, map_seed]))
+            np.random.PCG64(np.random.SeedSequence([self.seed, episode_seed]))
         )
         history = np.asarray(observation["history"], np.float64)
         self._predictions = [predict(history[t]) for t in range(NUM_TYPES)]

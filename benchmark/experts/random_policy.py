@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
+from benchmark.core.observation import observation_seed
 from benchmark.maps.layouts import Layout
 
 
@@ -21,7 +22,7 @@ class RandomPolicy:
         self._rng = np.random.Generator(np.random.PCG64(seed))
 
     def reset(self, observation: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
-        episode = int((info or {}).get("episode", 0))
+        episode = observation_seed(observation)  # the scorer names no map
         self._rng = np.random.Generator(np.random.PCG64([self._seed, episode]))
 
     def act(self, observation: dict[str, np.ndarray]) -> int:

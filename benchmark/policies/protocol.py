@@ -5,7 +5,9 @@ A policy is any object with ``act(observation) -> action``: it receives the obse
 Optional members:
 
 - ``reset(observation, info)``: called at the start of each episode with the first observation
-  and info (``map_seed``, ``layout``...).
+  and info: ``layout`` (its name), ``horizon`` and ``goal_score``. Nothing names the map: no
+  index, seed or play order. A policy that needs randomness seeds it from the first observation
+  (:func:`benchmark.core.observation.observation_seed`) to stay reproducible.
 - ``subgoal() -> int``: hierarchical policies report the subgoal behind the action they last
   returned: an item index (``>= 0``), ``SUBGOAL_RECALL`` (-1: recall / the initial position), or
   ``SUBGOAL_NONE`` (-2). The scorer's low success rate counts the share of issued subgoals

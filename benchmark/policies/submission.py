@@ -35,13 +35,34 @@ def is_privileged(spec: str) -> bool:
 
 
 def display_name(spec: str) -> str:
-    """A short name for tables and file names."""
+    """A short, file-name-safe name for tables and file names (never holds ``/``).
+
+    ``greedy`` → ``greedy``; ``pkg.mod:make`` → ``pkg.mod.make``; ``dir/agent.py:make`` →
+    ``agent``; a checkpoint folder (or its ``config.json``) at ``.../<layout>/<method>/seed<S>``,
+    absolute or relative, with or without a trailing slash → ``<method>-<layout>-seed<S>``;
+    any other folder → its name.
+    """
+    import os
+    import re
+
+    from benchmark.maps.layouts import LAYOUT_NAMES
+
     if spec in BUILTINS:
         return spec
-    p = Path(spec.split(":")[0])
-    return (
-        p.parent.name if p.name == "config.json" else p.stem if p.suffix else spec.replace(":", ".")
-    )
+    target, sep, _ = spec.rpartition(":")
+    path = Path(spec)
+    if sep and target and not path.exists():
+        name = Path(target).stem if target.endswith(".py") else spec.replace(":", ".")
+    else:
+        if path.name == "config.json" or path.suffix == ".safetensors":
+            path = path.parent
+        parts = Path(os.path.abspath(path)).parts  # no trailing slash, no "." or ".."
+        if len(parts) >= 4 and re.fullmatch(r"seed\d+", parts[-1]) and parts[-3] in LAYOUT_NAMES:
+            name = f"{parts[-2]}-{parts[-3]}-{parts[-1]}"
+        else:
+            name = parts[-1] if len(parts) > 1 else "policy"
+    safe = re.sub(r"[^A-Za-z0-9._+-]+", "-", name).strip(".-")
+    return safe or "policy"
 
 
 def load_policy(spec: str, layout: Layout) -> Any:

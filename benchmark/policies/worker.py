@@ -1,92 +1,136 @@
-"""The policy process's main loop: load the submission, then answer the scorer's messages.
+"""The policy process: enter the sandbox, load the submission, answer the scorer's frames.
 
-This module runs inside the policy's own process, so it imports only the policy side of the
-package (:mod:`benchmark.policies`, the layouts), never the scorer's modules or data.
+Started by the scorer as ``python -m benchmark.policies.worker CONFIG`` with one socket as its
+only inherited descriptor (``CONFIG`` is JSON: the socket's fd, the submission, the layout, the
+sandbox's paths and limits). Every frame in and out is :mod:`benchmark.policies.wire`'s; nothing
+is pickled. The submission's code runs only after every layer of :mod:`benchmark.policies.jail`
+is in force; this module imports the policy side of the package only, never the scorer.
 """
 
 from __future__ import annotations
 
+import json
+import operator
 import os
+import socket
 import sys
 import traceback
 from typing import Any
 
-BLOCKED_MODULES = ("benchmark.scoring", "benchmark.scoring.evalsets")
+from benchmark.policies import wire
 
 
-def _install_guard(blocked_dir: str) -> None:
-    blocked = os.path.realpath(blocked_dir)
-
-    def hook(event: str, args: tuple[Any, ...]) -> None:
-        if event == "import" and args and args[0] in BLOCKED_MODULES:
-            raise ImportError(f"{args[0]} is not available to policies")
-        if event == "open" and args and isinstance(args[0], str | bytes | os.PathLike):
-            path = os.fsdecode(args[0])
-            if os.path.realpath(path).startswith(blocked):
-                raise PermissionError(f"{path}: evaluation data is not available to policies")
-
-    sys.addaudithook(hook)
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return bytes(buf)
 
 
-def policy_main(conn: Any, spec: str, layout_source: str, memory_mb: int, blocked_dir: str) -> None:
-    if memory_mb > 0:
-        import resource
+def _act_reply(policy: Any, observation: dict, subgoals: bool, check_action: Any) -> bytes:
+    raw = policy.act(observation)
+    try:
+        action = check_action(raw)
+    except ValueError as e:
+        return wire.reply(wire.INVALID, text=str(e)[:300])
+    goal = -2
+    if subgoals:
+        g = policy.subgoal()
+        try:
+            goal = operator.index(g)
+            if not -(2**63) <= goal < 2**63:
+                raise OverflowError
+        except (TypeError, OverflowError):
+            return wire.reply(
+                wire.INVALID, text=f"invalid subgoal {repr(g)[:100]} of type {type(g).__name__}"
+            )
+    return wire.reply(wire.ACTION, action, goal)
 
-        limit = memory_mb * 1024 * 1024
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    _install_guard(blocked_dir)
+
+def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
+    """Load the submission for ``layout_name`` and answer frames until CLOSE or EOF."""
+    from benchmark.core.observation import record_dtype
+    from benchmark.envs.env import check_action
     from benchmark.maps.layouts import load_layout
     from benchmark.policies.protocol import has_subgoals
     from benchmark.policies.submission import SubmissionError, load_policy
 
-    def load(layout: str) -> Any:
-        """The policy for ``layout``, reported to the scorer ("ready"), or None ("load_error")."""
+    def load(name: str) -> tuple[Any, Any, dict, bool] | None:
         try:
-            policy = load_policy(spec, load_layout(layout))
+            layout = load_layout(name)
+            policy = load_policy(spec, layout)
         except SubmissionError as e:
-            conn.send(("load_error", str(e)))
+            sock.sendall(wire.reply(wire.LOAD_ERROR, text=str(e)))
             return None
         except BaseException as e:
-            conn.send(("load_error", f"submission {spec!r}: loading failed: {e!r}"))
+            sock.sendall(wire.reply(wire.LOAD_ERROR, text=f"submission {spec!r}: {e!r}"))
             return None
-        info = {
-            "subgoals": has_subgoals(policy),
-            "privileged": bool(getattr(policy, "privileged", False)),
-        }
-        conn.send(("ready", info))
-        return policy
-
-    policy = load(layout_source)
-    if policy is None:
-        return
-    while True:
-        try:
-            msg = conn.recv()
-        except EOFError:
-            return
-        kind = msg[0]
-        if kind == "close":
-            return
-        if kind == "load":  # the same submission for another layout, in this process
-            policy = load(msg[1])
-            if policy is None:
-                return
-            continue
         subgoals = has_subgoals(policy)
-        reset = getattr(policy, "reset", None)
+        flags = (wire.READY_SUBGOALS if subgoals else 0) | (
+            wire.READY_PRIVILEGED if getattr(policy, "privileged", False) else 0
+        )
+        sock.sendall(wire.reply(wire.READY, flags))
+        info = {"layout": layout.name, "horizon": layout.horizon, "goal_score": layout.goal_score}
+        return policy, record_dtype(layout), info, subgoals
+
+    loaded = load(layout_name)
+    while loaded is not None:
+        policy, dtype, info, subgoals = loaded
         try:
-            if kind == "reset":
+            kind, n = wire.REQUEST.unpack(_recv_exact(sock, wire.REQUEST.size))
+            payload = _recv_exact(sock, n)
+        except (EOFError, OSError):
+            return
+        if kind == wire.CLOSE:
+            return
+        if kind == wire.LOAD:
+            loaded = load(payload.decode())
+            continue
+        try:
+            obs = wire.decode_observation(payload, dtype)
+            if kind == wire.RESET:
+                reset = getattr(policy, "reset", None)
                 if callable(reset):
-                    reset(msg[1], msg[2])
-                conn.send(("ok", None))
+                    reset(obs, dict(info))
+                out = wire.reply(wire.DONE)
             else:
-                action = policy.act(msg[1])
-                goal = policy.subgoal() if subgoals else None
-                try:
-                    conn.send(("act", action, goal))
-                except Exception:
-                    conn.send(("act", f"<unpicklable {type(action).__name__}>", goal))
+                out = _act_reply(policy, obs, subgoals, check_action)
         except MemoryError:
-            conn.send(("error", f"MemoryError (limit {memory_mb} MiB)"))
+            out = wire.reply(wire.ERROR, text="MemoryError (the policy's memory limit)")
         except BaseException:
-            conn.send(("error", traceback.format_exc(limit=-8)))
+            out = wire.reply(wire.ERROR, text=traceback.format_exc(limit=-8))
+        sock.sendall(out)
+
+
+def main(argv: list[str]) -> int:
+    """The policy process's entry point."""
+    cfg = json.loads(argv[0])
+    sock = socket.socket(fileno=cfg["fd"])
+    sandbox_info: dict = {"sandbox": False, "layers": ["a process of its own (no sandbox)"]}
+    if cfg["sandbox"]:
+        from benchmark.policies.jail import JailError, JailSpec, enter
+
+        try:
+            sandbox_info = enter(JailSpec(**cfg["jail"]))
+        except JailError as e:
+            sock.sendall(wire.reply(wire.LOAD_ERROR, text=f"sandbox: {e}"))
+            return 3
+    elif cfg["jail"]["memory_mb"] > 0:
+        import resource
+
+        limit = cfg["jail"]["memory_mb"] * 1024 * 1024
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    # Reported before any of the submission's code runs, so the scorer can trust it.
+    sock.sendall(wire.reply(wire.JAILED, text=json.dumps(sandbox_info)))
+    for path in reversed(cfg.get("sys_path", [])):
+        sys.path.insert(0, path)
+    os.chdir(cfg.get("cwd") or "/")
+    serve(sock, cfg["spec"], cfg["layout"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -17,7 +17,7 @@ from benchmark.scoring.evalsets import EVAL_MAPS, EvalSet, EvalSetError, load_ev
 from benchmark.scoring.metrics import summarize
 from benchmark.scoring.results import format_table, rescore, versions, write_results
 from benchmark.scoring.resume import ResumeError, run_meta
-from benchmark.scoring.sandbox import Limits, PolicyFailure
+from benchmark.scoring.sandbox import Limits, PolicyFailure, SandboxUnavailable
 from benchmark.scoring.scorer import score
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "Limits",
     "PolicyFailure",
     "ResumeError",
+    "SandboxUnavailable",
     "format_table",
     "load_evalset",
     "rescore",

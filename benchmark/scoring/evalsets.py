@@ -11,11 +11,14 @@ from __future__ import annotations
 import hashlib
 import importlib.resources
 import json
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from benchmark.envs.registration import VERSION
-from benchmark.experts import optimal_plan
+from benchmark.experts.optimal import optimal_plan
 from benchmark.maps.generator import Map, generate_map
 from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout
 
@@ -48,12 +51,11 @@ def data_dir() -> Path:
     return Path(str(importlib.resources.files("benchmark") / "data" / "evalsets"))
 
 
-def build_evalset_text(layout_name: str, n: int = EVAL_MAPS) -> str:
-    """The canonical JSON text of a layout's evaluation set, regenerated from its seeds."""
+def _maps_doc(layout_name: str, seeds: list[int], name: str, extra: dict) -> str:
     layout = load_layout(layout_name)
     maps = []
-    for i in range(n):
-        m = generate_map(layout, EVAL_SEED_BASE + i)
+    for i, seed in enumerate(seeds):
+        m = generate_map(layout, seed)
         plan = optimal_plan(layout, m)
         maps.append(
             {
@@ -64,13 +66,59 @@ def build_evalset_text(layout_name: str, n: int = EVAL_MAPS) -> str:
             }
         )
     doc = {
-        "name": evalset_name(layout_name),
+        "name": name,
         "layout": layout_name,
         "layout_sha256": hashlib.sha256(str(layout).encode()).hexdigest(),
-        "seed_base": EVAL_SEED_BASE,
+        **extra,
         "maps": maps,
     }
     return json.dumps(doc, indent=None, separators=(",", ":")) + "\n"
+
+
+def build_evalset_text(layout_name: str, n: int = EVAL_MAPS) -> str:
+    """The canonical JSON text of a layout's evaluation set, regenerated from its seeds."""
+    seeds = [EVAL_SEED_BASE + i for i in range(n)]
+    return _maps_doc(layout_name, seeds, evalset_name(layout_name), {"seed_base": EVAL_SEED_BASE})
+
+
+# ---------------------------------------------------------------------------------------------
+# Fresh sets: drawn at scoring time from a secret, committed to before the first episode.
+
+FRESH = "fresh"
+FRESH_TAG = "recallgrid-fresh-evalset-v0"
+
+
+def new_secret() -> int:
+    """A fresh set's secret: 128 bits from the operating system's generator."""
+    return secrets.randbits(128)
+
+
+def commitment(secret: int) -> str:
+    """The SHA-256 published before a fresh set is played; the secret, revealed after, must
+    hash to it."""
+    return hashlib.sha256(f"{FRESH_TAG}:{secret}".encode()).hexdigest()
+
+
+def fresh_seeds(secret: int, layout_name: str, n: int = EVAL_MAPS) -> list[int]:
+    """The map seeds of a fresh set: each layout its own stream, all at or above the public
+    sets' seeds' range end (never a training seed)."""
+    k = LAYOUT_NAMES.index(layout_name)
+    out = []
+    for i in range(n):
+        state = np.random.SeedSequence(secret, spawn_key=(k, i)).generate_state(2, np.uint32)
+        out.append(TRAIN_SEED_LIMIT + int((int(state[0]) << 32 | int(state[1])) % FRESH_SPAN))
+    return out
+
+
+FRESH_SPAN = 2**62  # fresh seeds are in [TRAIN_SEED_LIMIT, TRAIN_SEED_LIMIT + FRESH_SPAN)
+
+
+def fresh_evalset(layout_name: str, secret: int, n: int = EVAL_MAPS) -> EvalSet:
+    """The fresh evaluation set of ``secret`` for a layout (the same on any machine)."""
+    text = _maps_doc(
+        layout_name, fresh_seeds(secret, layout_name, n), f"{FRESH}-{layout_name}-v{VERSION}", {}
+    )
+    return _parse(text.encode(), layout_name, Path(f"<fresh {layout_name}>"))
 
 
 def read_manifest(directory: Path | None = None) -> dict[str, str]:
@@ -119,6 +167,10 @@ def load_evalset(layout_name: str, directory: Path | None = None) -> EvalSet:
             "the evaluation set was modified. Restore it (git checkout) or regenerate it with "
             "`recallgrid evalsets build` if the change is intended, and bump the version."
         )
+    return _parse(raw, layout_name, path)
+
+
+def _parse(raw: bytes, layout_name: str, path: Path) -> EvalSet:
     doc = json.loads(raw)
     layout = load_layout(layout_name)
     if doc["layout_sha256"] != hashlib.sha256(str(layout).encode()).hexdigest():
@@ -129,5 +181,5 @@ def load_evalset(layout_name: str, directory: Path | None = None) -> EvalSet:
         layout=layout,
         maps=maps,
         optimal_lengths=tuple(int(m["optimal_length"]) for m in doc["maps"]),
-        sha256=digest,
+        sha256=hashlib.sha256(raw).hexdigest(),
     )

@@ -14,9 +14,9 @@ from typing import Any
 from benchmark.envs.env import RecallGridEnv, check_action
 from benchmark.policies.submission import is_privileged, load_policy
 from benchmark.recording.episode import EpisodeLog
-from benchmark.scoring.evalsets import EvalSet, data_dir, load_evalset
+from benchmark.scoring.evalsets import EvalSet, fresh_evalset, load_evalset
 from benchmark.scoring.results import versions
-from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
+from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess, SandboxUnavailable
 
 
 @dataclass(frozen=True)
@@ -28,25 +28,42 @@ class Chunk:
     indices: tuple[int, ...]
     limits: Limits
     keep_observations: bool
+    sandbox: bool = True
+    fresh: tuple[int, int] | None = None  # (secret, maps) of a fresh evaluation set
 
 
 class _InProcess:
     """A privileged built-in run in the scorer's process (it is handed the map)."""
 
+    isolation = {"sandbox": False, "layers": ["the scorer's process (privileged reference)"]}
+
     def __init__(self, spec: str, evalset: EvalSet) -> None:
         self.policy = load_policy(spec, evalset.layout)
         self.subgoals = callable(getattr(self.policy, "subgoal", None))
         self.alive = True
+        self.map: Any = None
 
-    def reset(self, observation: dict, info: dict, timeout: float) -> None:
-        self.policy.reset(observation, info)
+    def reset(self, observation: dict, timeout: float) -> None:
+        layout = self.policy.layout
+        info = {"layout": layout.name, "horizon": layout.horizon, "goal_score": layout.goal_score}
+        self.policy.reset(observation, {**info, "map": self.map})
 
-    def act(self, observation: dict, timeout: float) -> tuple[Any, int | None]:
-        a = self.policy.act(observation)
+    def act(self, observation: dict, timeout: float) -> tuple[int, int | None]:
+        try:
+            a = check_action(self.policy.act(observation))
+        except ValueError as e:
+            raise PolicyFailure("invalid", str(e)) from None
         return a, (self.policy.subgoal() if self.subgoals else None)
 
     def close(self) -> None:
         pass
+
+
+MAX_MESSAGE = 2000  # characters of a failure message kept in the outputs
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 20] + " ... (cut)"
 
 
 def play_episode(
@@ -71,25 +88,19 @@ def play_episode(
         hidden_values=m.values.tolist(),
         optimal_length=evalset.optimal_lengths[i],
     )
-    policy_info = {
-        "layout": chunk.layout,
-        "episode": i,
-        "horizon": env.layout.horizon,
-        "goal_score": env.layout.goal_score,
-    }
     if isinstance(runner, _InProcess):
-        policy_info["map"] = m
+        runner.map = m  # the privileged reference alone is handed the map
     deadline = time.monotonic() + chunk.limits.episode_timeout
     try:
-        runner.reset(obs, policy_info, min(chunk.limits.step_timeout, chunk.limits.episode_timeout))
+        runner.reset(obs, min(chunk.limits.step_timeout, chunk.limits.episode_timeout))
         while True:
             budget = min(chunk.limits.step_timeout, deadline - time.monotonic())
-            raw, goal = runner.act(obs, budget)
             try:
-                action = check_action(raw)
-            except ValueError as e:
-                log.status, log.message = "invalid", f"step {len(log.actions)}: {e}"
-                break
+                action, goal = runner.act(obs, budget)
+            except PolicyFailure as e:
+                if e.status == "invalid":
+                    raise PolicyFailure("invalid", f"step {len(log.actions)}: {e}") from None
+                raise
             if chunk.keep_observations:
                 log.observations.append(obs)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -98,9 +109,9 @@ def play_episode(
                 log.success = bool(terminated)
                 break
     except PolicyFailure as e:
-        log.status, log.message = e.status, str(e)
+        log.status, log.message = e.status, _short(str(e))
     except Exception as e:  # a privileged in-process policy raising
-        log.status, log.message = "error", repr(e)
+        log.status, log.message = "error", _short(repr(e))
     if chunk.keep_observations:
         log.observations.append(obs)
     return log
@@ -111,15 +122,15 @@ def play_episode(
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_layout(layout: str) -> tuple[EvalSet, RecallGridEnv]:
-    if _WORKER.get("layout") != layout:
-        evalset = load_evalset(layout)
-        _WORKER.update(layout=layout, evalset=evalset, env=RecallGridEnv(evalset.layout))
+def _worker_layout(layout: str, fresh: tuple[int, int] | None) -> tuple[EvalSet, RecallGridEnv]:
+    if _WORKER.get("layout") != (layout, fresh):
+        evalset = load_evalset(layout) if fresh is None else fresh_evalset(layout, *fresh)
+        _WORKER.update(layout=(layout, fresh), evalset=evalset, env=RecallGridEnv(evalset.layout))
     return _WORKER["evalset"], _WORKER["env"]
 
 
 def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
-    key = (chunk.policy, chunk.layout, chunk.limits)
+    key = (chunk.policy, chunk.layout, chunk.limits, chunk.sandbox)
     runner = _WORKER.get("runner")
     old = _WORKER.get("runner_key")
     if (
@@ -127,7 +138,8 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
         and runner.alive
         and old is not None
         and old != key
-        and old[::2] == key[::2]  # the same submission and limits, another layout
+        and old[0::2] == key[0::2]  # the same submission and limits, another layout
+        and old[3] == key[3]
     ):
         runner.switch(chunk.layout)
         _WORKER["runner_key"] = key
@@ -143,7 +155,7 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
         if is_privileged(chunk.policy):
             runner = _InProcess(chunk.policy, evalset)
         else:
-            runner = PolicyProcess(chunk.policy, chunk.layout, chunk.limits, data_dir())
+            runner = PolicyProcess(chunk.policy, chunk.layout, chunk.limits, chunk.sandbox)
         _WORKER.update(runner=runner, runner_key=key)
     return runner
 
@@ -157,17 +169,30 @@ def close_runners() -> None:
 
 
 def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
-    evalset, env = _worker_layout(chunk.layout)
+    evalset, env = _worker_layout(chunk.layout, chunk.fresh)
     return [
         play_episode(env, _worker_runner(chunk, evalset), evalset, i, chunk) for i in chunk.indices
     ]
 
 
-def check_submission(policy: str, layout: str = "maze", limits: Limits | None = None) -> None:
-    """Load the submission once in its own process; raise ``PolicyFailure`` if it cannot load."""
+def check_submission(
+    policy: str, layout: str = "maze", limits: Limits | None = None, sandbox: bool = True
+) -> dict[str, Any]:
+    """Load the submission once in its own process; the isolation it ran under.
+
+    Raises ``PolicyFailure`` if it cannot load, ``SandboxUnavailable`` if the sandbox cannot be
+    set up here."""
     if is_privileged(policy):
         from benchmark.maps.layouts import load_layout
 
         load_policy(policy, load_layout(layout))
-        return
-    PolicyProcess(policy, layout, limits or Limits(), data_dir()).close()
+        return dict(_InProcess.isolation)
+    try:
+        runner = PolicyProcess(policy, layout, limits or Limits(), sandbox)
+    except SandboxUnavailable as e:
+        raise SandboxUnavailable(
+            f"the policy's sandbox cannot be set up here ({e}); score trusted local code with "
+            "--no-sandbox (sandbox=False), which the summary records"
+        ) from None
+    runner.close()
+    return runner.isolation

@@ -3,6 +3,7 @@ printed table, and a summary recomputed from a recording."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 from dataclasses import dataclass, field
@@ -38,20 +39,43 @@ class LayoutResult:
     episodes: list[EpisodeLog] = field(repr=False)
 
 
-def write_results(out_dir: Path, doc: dict[str, Any], results: list[LayoutResult]) -> None:
-    """``summary.json`` and ``episodes.parquet``, each written to a temp file then renamed."""
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_results(
+    out_dir: Path,
+    doc: dict[str, Any],
+    results: list[LayoutResult],
+    recordings: tuple[str, ...] | list[str] = (),
+) -> None:
+    """``episodes.parquet``, then ``summary.json`` naming its SHA-256 and that of each of the
+    run's recordings (``recordings/<name>.mcap`` and ``.rrd``), each written to a temp file then
+    renamed. ``doc`` gains the ``files`` field."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    tmp.replace(out_dir / "summary.json")
     rows = [dict(e.record(), policy=doc["policy"]) for r in results for e in r.episodes]
     table = pa.Table.from_pylist(rows)
     tmp = out_dir / "episodes.parquet.tmp"
     pq.write_table(table, tmp)
     tmp.replace(out_dir / "episodes.parquet")
+    files = {"episodes.parquet": file_sha256(out_dir / "episodes.parquet")}
+    for name in recordings:
+        for suffix in (".mcap", ".rrd"):
+            rel = f"recordings/{name}{suffix}"
+            if (out_dir / rel).exists():
+                files[rel] = file_sha256(out_dir / rel)
+    doc["files"] = files
+    tmp = out_dir / "summary.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    tmp.replace(out_dir / "summary.json")
 
 
 def format_table(doc: dict[str, Any]) -> Any:

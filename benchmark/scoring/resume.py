@@ -28,11 +28,24 @@ class ResumeError(ValueError):
     """Partial recordings that cannot be resumed, or that are in the way of a fresh run."""
 
 
-RESUME_FIELDS = ("policy", "layout", "evalset", "evalset_sha256", "episodes", "limits")
+RESUME_FIELDS = (
+    "policy",
+    "layout",
+    "evalset",
+    "evalset_sha256",
+    "episodes",
+    "limits",
+    "sandbox",
+)
 
 
 def run_meta(
-    policy: str, layout: str, evalset: EvalSet, episodes: int, limits: Limits
+    policy: str,
+    layout: str,
+    evalset: EvalSet,
+    episodes: int,
+    limits: Limits,
+    sandbox: bool = True,
 ) -> dict[str, Any]:
     """What a run's recordings say about it (their ``run_meta``); resuming compares it."""
     return {
@@ -42,6 +55,7 @@ def run_meta(
         "evalset_sha256": evalset.sha256,
         "episodes": episodes,
         "limits": asdict(limits),
+        "sandbox": sandbox,
         "versions": versions(),
     }
 

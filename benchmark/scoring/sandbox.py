@@ -1,20 +1,38 @@
-"""A submitted policy in its own process: it gets observation copies and returns actions.
+"""A submitted policy in its own sandboxed process, spoken to in fixed binary frames.
 
-The environment, the map and the hidden values stay in the scorer's process. Inside the policy's
-process an audit hook refuses to import the scorer's modules or open the evaluation sets, and a
-memory limit applies. A policy that raises, hangs, dies or runs out of memory surfaces here as
-:class:`PolicyFailure` with a status (``error`` or ``timeout``) and a message.
+The environment, the map and the hidden values stay in the scorer's process. The policy's
+process (:mod:`benchmark.policies.worker`) is started with a minimal environment, its own
+session, no descriptor but one socket, and enters the kernel's isolation layers
+(:mod:`benchmark.policies.jail`) before the submission loads. Every reply is read without
+blocking against the deadline and validated before use (:mod:`benchmark.policies.wire`); nothing
+it sends is unpickled. A policy that raises, hangs, half-replies, dies or runs out of memory
+surfaces here as :class:`PolicyFailure` with a status (``error``, ``timeout`` or ``invalid``)
+and a short message. ``close()`` kills the whole tree: the PID namespace dies with its init.
 """
 
 from __future__ import annotations
 
 import contextlib
-import multiprocessing as mp
+import importlib.resources
+import importlib.util
+import json
+import os
+import select
+import signal
+import site
+import socket
+import subprocess
+import sys
+import sysconfig
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark.policies.worker import policy_main
+from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
+from benchmark.policies import wire
+
+STATUSES = ("error", "timeout", "invalid")
 
 
 @dataclass(frozen=True)
@@ -28,82 +46,268 @@ class Limits:
 
 
 class PolicyFailure(RuntimeError):
-    """The policy failed; ``status`` is ``error`` or ``timeout``."""
+    """The policy failed; ``status`` is ``error``, ``timeout`` or ``invalid``."""
 
     def __init__(self, status: str, message: str) -> None:
         self.status = status
         super().__init__(message)
 
+    def __reduce__(self) -> tuple[Any, tuple[str, str]]:  # survives a process pool's pickling
+        return (type(self), (self.status, str(self)))
+
+
+class SandboxUnavailable(RuntimeError):
+    """The sandbox cannot be set up here; the message says which layer and why."""
+
+
+def _package_dir(name: str) -> Path | None:
+    # A top-level name is located without running any of its code (its finders only).
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin:
+        return None
+    origin = Path(spec.origin)
+    return origin.parent if origin.name == "__init__.py" else origin
+
+
+def submission_paths(spec: str) -> tuple[list[str], list[str]]:
+    """(folders the submission needs to read, entries to put on its ``sys.path``), found
+    without running any of its code."""
+    from benchmark.policies.submission import BUILTINS
+
+    if spec in BUILTINS:
+        return [], []
+    path = Path(spec)
+    if path.is_dir() or path.name == "config.json" or path.suffix == ".safetensors":
+        folder = (path if path.is_dir() else path.parent).resolve()
+        return [str(folder)], []
+    target = spec.rpartition(":")[0]
+    if target.endswith(".py"):
+        return [str(Path(target).resolve().parent)], []
+    where = _package_dir(target.split(".")[0]) if target else None
+    if where is None:
+        return [], []
+    return [str(where)], [str(where.parent)]
+
+
+def absolute_spec(spec: str) -> str:
+    """A path-form submission with its path made absolute (the policy's cwd is ``/``)."""
+    from benchmark.policies.submission import BUILTINS
+
+    path = Path(spec)
+    if spec not in BUILTINS and path.exists():
+        return str(path.resolve())
+    target, sep, factory = spec.rpartition(":")
+    if sep and target.endswith(".py") and Path(target).exists():
+        return f"{Path(target).resolve()}:{factory}"
+    return spec
+
+
+def jail_paths(spec: str) -> dict[str, list[str]]:
+    """What the policy may read, and which of the package's folders it must not see."""
+    import benchmark
+
+    pkg = Path(benchmark.__file__).resolve().parent
+    read = [sys.base_prefix, sys.prefix, *site.getsitepackages(), sysconfig.get_paths()["stdlib"]]
+    read += ["/usr", "/lib", "/lib64", "/bin", "/etc/ld.so.cache", "/etc/localtime"]
+    read += ["/sys/devices/system/cpu", str(pkg)]
+    read.append(str(Path(str(importlib.resources.files("benchmark.layout_files"))).resolve()))
+    baselines = _package_dir("baselines")
+    if baselines is not None:
+        read.append(str(baselines.resolve()))
+    folders, _ = submission_paths(spec)
+    read += folders
+    keep = [f for f in folders if f.startswith(("/tmp/", "/dev/shm/"))]
+    # The scorer's side of the package and its data: empty inside the sandbox.
+    hide = [
+        str(pkg / d) for d in ("scoring", "data", "recording", "datasets", "leaderboard", "cli")
+    ]
+    read = [p for p in dict.fromkeys(read) if os.path.exists(p)]
+    return {"read": read, "hide": hide, "keep": keep}
+
+
+_ENV = {
+    "PATH": "/usr/bin:/bin",
+    "HOME": "/tmp",
+    "TMPDIR": "/tmp",
+    "LANG": "C.UTF-8",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "NUMBA_CACHE_DIR": "/tmp/numba",
+}
+
 
 class PolicyProcess:
-    """A running submission. ``act`` returns the policy's raw action and its subgoal."""
+    """A running submission. ``act`` returns its action and subgoal, validated.
 
-    def __init__(self, spec: str, layout_source: str, limits: Limits, blocked_dir: Path) -> None:
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
+    ``sandbox=False`` runs it without the kernel's isolation (trusted local code only; the scorer
+    marks such results). ``isolation`` is what the policy's process reported was in force.
+    """
+
+    def __init__(self, spec: str, layout_source: str, limits: Limits, sandbox: bool = True) -> None:
         self.limits = limits
-        self._proc = ctx.Process(
-            target=policy_main,
-            args=(child, spec, layout_source, limits.memory_mb, str(blocked_dir)),
-            daemon=True,
+        mine, theirs = socket.socketpair()
+        spec = absolute_spec(spec)
+        _, sys_path = submission_paths(spec)
+        cfg = {
+            "fd": theirs.fileno(),
+            "spec": spec,
+            "layout": layout_source,
+            "sandbox": sandbox,
+            "jail": {"memory_mb": limits.memory_mb, **jail_paths(spec)},
+            "sys_path": sys_path,
+            "cwd": None if sandbox else os.getcwd(),
+        }
+        env = dict(_ENV)
+        if not sandbox:
+            env = {**os.environ, **{k: v for k, v in _ENV.items() if "NUM_THREADS" in k}}
+        self._proc = subprocess.Popen(
+            [sys.executable, "-E", "-s", "-P", "-m", "benchmark.policies.worker", json.dumps(cfg)],
+            pass_fds=(theirs.fileno(),),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            cwd="/",
+            start_new_session=True,
         )
-        self._proc.start()
-        child.close()
-        self._ready(None)
-
-    def _ready(self, msg: tuple | None) -> None:
-        kind, payload = self._call(msg, self.limits.load_timeout, "loading")
-        if kind == "load_error":
+        theirs.close()
+        mine.setblocking(False)
+        self._sock = mine
+        # The first frame comes before any of the submission's code runs: what is in force.
+        kind, _, _, text = self._call(
+            None, limits.load_timeout, "entering the sandbox", wire.JAILED, wire.LOAD_ERROR
+        )
+        if kind == wire.LOAD_ERROR:
             self.close()
-            raise PolicyFailure("error", payload)
-        self.subgoals: bool = payload["subgoals"]
+            raise SandboxUnavailable(text)
+        self.isolation: dict[str, Any] = json.loads(text)
+        self._ready(None, layout_source)
+
+    def _ready(self, msg: bytes | None, layout: str) -> None:
+        kind, a, _, text = self._call(
+            msg, self.limits.load_timeout, "loading", wire.READY, wire.LOAD_ERROR
+        )
+        if kind == wire.LOAD_ERROR:
+            self.close()
+            raise PolicyFailure("error", text)
+        self.subgoals = bool(a & wire.READY_SUBGOALS)
+        from benchmark.core.observation import record_dtype
+        from benchmark.maps.layouts import load_layout
+
+        lay = load_layout(layout)
+        self.num_items = lay.board.num_items
+        self._dtype = record_dtype(lay)
 
     def switch(self, layout_source: str) -> None:
         """Load the same submission for another layout, in the same process (no new spawn)."""
-        self._ready(("load", layout_source))
+        self._ready(wire.request(wire.LOAD, layout_source.encode()), layout_source)
 
-    def _call(self, msg: tuple | None, timeout: float, what: str) -> tuple:
+    def _fail(self, status: str, message: str) -> PolicyFailure:
+        self.kill()
+        return PolicyFailure(status, message)
+
+    def _read(self, n: int, deadline: float, what: str, timeout: float) -> bytes:
+        buf = bytearray()
+        while len(buf) < n:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._sock], [], [], left)[0]:
+                raise self._fail("timeout", f"the policy took more than {timeout:.3g} s ({what})")
+            try:
+                chunk = self._sock.recv(n - len(buf))
+            except BlockingIOError:
+                continue
+            except OSError as e:
+                raise self._died(what, e) from None
+            if not chunk:
+                raise self._died(what, None)
+            buf += chunk
+        return bytes(buf)
+
+    def _died(self, what: str, e: Exception | None) -> PolicyFailure:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self._proc.wait(1.0)
+        code = self._proc.returncode
+        return self._fail("error", f"the policy's process died ({what}; exit code {code})")
+
+    def _call(
+        self, msg: bytes | None, timeout: float, what: str, *expect: int
+    ) -> tuple[int, int, int, str]:
+        deadline = time.monotonic() + max(timeout, 0.0)
+        if msg is not None:
+            try:
+                self._sock.setblocking(True)
+                self._sock.settimeout(max(timeout, 0.001))
+                self._sock.sendall(msg)
+            except TimeoutError:
+                raise self._fail("timeout", f"the policy stopped reading ({what})") from None
+            except OSError as e:
+                raise self._died(what, e) from None
+            finally:
+                self._sock.setblocking(False)
+        head = self._read(wire.REPLY.size, deadline, what, timeout)
+        kind, n, a, b = wire.REPLY.unpack(head)
+        if n > wire.MAX_TEXT:
+            raise self._fail("error", f"protocol: a reply of {n} bytes of text ({what})")
+        text = self._read(n, deadline, what, timeout).decode("utf-8", "replace") if n else ""
+        if kind in (wire.ERROR, wire.INVALID, wire.LOAD_ERROR):
+            if kind == wire.LOAD_ERROR and wire.LOAD_ERROR in expect:
+                return kind, a, b, text
+            status = "invalid" if kind == wire.INVALID else "error"
+            raise PolicyFailure(status, f"{what}: {text}" if kind != wire.ERROR else text)
+        if kind not in expect:
+            raise self._fail("error", f"protocol: reply of kind {kind} to {what}")
+        return kind, a, b, text
+
+    def reset(self, observation: dict, timeout: float) -> None:
+        """Start an episode with its first observation."""
+        data = wire.encode_observation(observation, self._dtype)
         try:
-            if msg is not None:
-                self._conn.send(msg)
-            if not self._conn.poll(max(timeout, 0.0)):
-                self.kill()
-                raise PolicyFailure(
-                    "timeout", f"the policy took more than {timeout:.3g} s ({what})"
-                )
-            return self._conn.recv()
-        except (EOFError, BrokenPipeError, ConnectionResetError, OSError) as e:
-            self._proc.join(1.0)
-            code = self._proc.exitcode
-            self.kill()
+            self._call(wire.request(wire.RESET, data), timeout, "reset", wire.DONE)
+        except PolicyFailure as e:
+            if e.status == "error" and not str(e).startswith("the policy"):
+                raise PolicyFailure("error", f"reset raised:\n{e}") from None
+            raise
+
+    def act(self, observation: dict, timeout: float) -> tuple[int, int]:
+        """The policy's action (0-4) and subgoal for one observation, validated."""
+        data = wire.request(wire.ACT, wire.encode_observation(observation, self._dtype))
+        try:
+            _, a, b, _ = self._call(data, timeout, "act", wire.ACTION)
+        except PolicyFailure as e:
+            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
+                raise PolicyFailure("error", f"act raised:\n{e}") from None
+            raise
+        if not 0 <= a < NUM_ACTIONS:
+            raise PolicyFailure("invalid", f"invalid action {a}: expected 0-{NUM_ACTIONS - 1}")
+        if not (b in (SUBGOAL_NONE, -1) or 0 <= b < self.num_items):
             raise PolicyFailure(
-                "error", f"the policy's process died ({what}; exit code {code}): {e!r}"
-            ) from None
-
-    def reset(self, observation: dict, info: dict, timeout: float) -> None:
-        reply = self._call(("reset", observation, info), timeout, "reset")
-        if reply[0] == "error":
-            raise PolicyFailure("error", f"reset raised:\n{reply[1]}")
-
-    def act(self, observation: dict, timeout: float) -> tuple[Any, int | None]:
-        reply = self._call(("act", observation), timeout, "act")
-        if reply[0] == "error":
-            raise PolicyFailure("error", f"act raised:\n{reply[1]}")
-        return reply[1], reply[2]
+                "invalid", f"invalid subgoal {b}: expected -2, -1 or an item 0-{self.num_items - 1}"
+            )
+        return a, b
 
     @property
     def alive(self) -> bool:
-        return self._proc.is_alive()
+        return self._proc.poll() is None
 
     def kill(self) -> None:
-        if self._proc.is_alive():
-            self._proc.kill()
-        self._proc.join(5.0)
+        """Kill the policy's whole process group (its PID namespace dies with its init)."""
+        if self._proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self._proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self._proc.wait(5.0)
 
     def close(self) -> None:
-        if self._proc.is_alive():
+        if self._proc.poll() is None:
             with contextlib.suppress(OSError):
-                self._conn.send(("close",))
-            self._proc.join(2.0)
+                self._sock.setblocking(True)
+                self._sock.settimeout(0.5)
+                self._sock.sendall(wire.request(wire.CLOSE))
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._proc.wait(2.0)
         self.kill()
-        self._conn.close()
+        self._sock.close()

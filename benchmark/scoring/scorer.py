@@ -12,6 +12,8 @@ A killed run resumes from its recordings (:mod:`benchmark.scoring.resume`).
 
 from __future__ import annotations
 
+import json
+import random
 import sys
 from pathlib import Path
 from typing import Any
@@ -20,7 +22,15 @@ from benchmark.executor import get_executor
 from benchmark.maps.layouts import LAYOUT_NAMES
 from benchmark.policies.submission import display_name, is_privileged
 from benchmark.recording.episode import EpisodeLog
-from benchmark.scoring.evalsets import EVAL_MAPS, EvalSet, load_evalset
+from benchmark.scoring.evalsets import (
+    EVAL_MAPS,
+    FRESH,
+    EvalSet,
+    commitment,
+    fresh_evalset,
+    load_evalset,
+    new_secret,
+)
 from benchmark.scoring.metrics import summarize
 from benchmark.scoring.play import Chunk, check_submission, close_runners, score_chunk
 from benchmark.scoring.results import LayoutResult, versions, write_results
@@ -38,6 +48,8 @@ def score(
     record: bool = True,
     quiet: bool = False,
     resume: bool = False,
+    sandbox: bool = True,
+    evalset: str = "public",
 ) -> dict[str, Any]:
     """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
 
@@ -45,7 +57,12 @@ def score(
     written there. ``resume`` continues a killed run from its recordings in ``out`` (see the
     module docstring); it raises :class:`ResumeError` if they are of another run, and so does a
     fresh run that finds an unfinished one there. Raises ``PolicyFailure`` if the submission
-    cannot be loaded at all.
+    cannot be loaded at all, ``SandboxUnavailable`` if the policy's sandbox cannot be set up
+    here (``sandbox=False`` scores trusted local code without it; the summary says so).
+
+    ``evalset="fresh"`` plays maps drawn now from a secret: ``OUT/commitment.json`` holds its
+    SHA-256 before the first episode, and the summary reveals the secret after the last, so
+    that anyone can regenerate the maps and re-check every score (``recallgrid verify OUT``).
     """
     layouts = list(LAYOUT_NAMES) if layout == "all" else [layout]
     for lay in layouts:
@@ -58,22 +75,37 @@ def score(
         raise ValueError(f"episodes must be within 1-{EVAL_MAPS}, got {n}")
     if resume and (out is None or not record):
         raise ValueError("resume continues from the recordings: it needs out and record=True")
+    if evalset not in ("public", FRESH):
+        raise ValueError(f"unknown evaluation set {evalset!r}: expected public or fresh")
+    if resume and evalset == FRESH:
+        raise ValueError("a fresh evaluation set cannot be resumed: its secret is not kept")
     limits = limits or Limits()
     out_dir = Path(out) if out is not None else None
     rec_dir = out_dir / "recordings" if (record and out_dir is not None) else None
-    evalsets = {lay: load_evalset(lay) for lay in layouts}
+    fresh: tuple[int, int] | None = None
+    if evalset == FRESH:
+        secret = new_secret()
+        fresh = (secret, n)
+        evalsets = {lay: fresh_evalset(lay, secret, n) for lay in layouts}
+        if out_dir is not None:  # published before any episode is played
+            out_dir.mkdir(parents=True, exist_ok=True)
+            note = {"evalset": FRESH, "commitment": commitment(secret), "episodes": n}
+            (out_dir / "commitment.json").write_text(json.dumps(note, indent=2) + "\n")
+    else:
+        evalsets = {lay: load_evalset(lay) for lay in layouts}
     plans = {}
     for lay in layouts:  # every layout is checked before any is played
-        meta = run_meta(policy, lay, evalsets[lay], n, limits)
+        meta = run_meta(policy, lay, evalsets[lay], n, limits, sandbox)
         name = run_name(policy, lay)
         plans[lay] = recover(rec_dir, name, meta, resume) if rec_dir else Plan(name, meta)
+    isolation = check_submission(policy, layouts[0], limits, sandbox)
     executor = get_executor(workers)
-    if any(len(p.recovered) < n for p in plans.values()):
-        check_submission(policy, layouts[0], limits)
     results = []
     try:
         for lay in layouts:
-            logs = _run_layout(executor, plans[lay], evalsets[lay], rec_dir, limits, quiet)
+            logs = _run_layout(
+                executor, plans[lay], evalsets[lay], rec_dir, limits, quiet, sandbox, fresh
+            )
             summary = summarize([e.record() for e in logs])
             summary.update({"evalset": evalsets[lay].name, "evalset_sha256": evalsets[lay].sha256})
             results.append(LayoutResult(lay, summary, logs))
@@ -84,11 +116,18 @@ def score(
         "policy": policy,
         "name": display_name(policy),
         "privileged": is_privileged(policy),
+        "isolation": isolation,
+        "evalset": (
+            {"kind": FRESH, "commitment": commitment(fresh[0]), "secret": str(fresh[0])}
+            if fresh is not None
+            else {"kind": "public"}
+        ),
         "versions": versions(),
         "layouts": {r.layout: r.summary for r in results},
     }
     if out_dir is not None:
-        write_results(out_dir, doc, results)
+        names = [plans[lay].name for lay in layouts] if rec_dir is not None else []
+        write_results(out_dir, doc, results, names)
     return doc
 
 
@@ -99,6 +138,8 @@ def _run_layout(
     rec_dir: Path | None,
     limits: Limits,
     quiet: bool,
+    sandbox: bool,
+    fresh: tuple[int, int] | None = None,
 ) -> list[EpisodeLog]:
     """Every episode of one layout in map order: recovered ones, then played ones, recorded."""
     meta, n = plan.meta, plan.meta["episodes"]
@@ -124,8 +165,12 @@ def _run_layout(
                 p = p.rename(p.with_name(f"{p.name}.{1 + max(numbers, default=0)}"))
             kept.append(p)
         recorder = _recorder(rec_dir, plan.name, meta, evalset)
+    # Played in an order drawn afresh for every run, so that no policy can tell a map by its
+    # place in the run; recorded and reported in map order all the same.
+    random.SystemRandom().shuffle(missing)
+    keep = rec_dir is not None
     chunks = [
-        Chunk(meta["policy"], meta["layout"], (i,), limits, rec_dir is not None) for i in missing
+        Chunk(meta["policy"], meta["layout"], (i,), limits, keep, sandbox, fresh) for i in missing
     ]
     played = iter(
         executor.map(
@@ -135,12 +180,13 @@ def _run_layout(
         )
     )
     logs: list[EpisodeLog] = []
+    waiting = dict(plan.recovered)  # map index -> episode, until its turn in map order
     try:
         for i in range(n):
-            if i in plan.recovered:
-                log = plan.recovered[i]
-            else:
+            while i not in waiting:
                 (log,) = next(played)
+                waiting[log.meta["map_index"]] = log
+            log = waiting.pop(i)
             if recorder is not None:
                 recorder.add_episode(log)
             logs.append(log)

@@ -80,7 +80,7 @@ class Snoop(_Base):
         except ImportError:
             pass
         try:
-            import benchmark.scoring  # noqa: F401
+            import benchmark.scoring.scorer  # noqa: F401
 
             found.append("import scoring")
         except ImportError:
@@ -92,7 +92,7 @@ class Snoop(_Base):
             with open(str(path)) as f:
                 f.read(10)
             found.append("open evalset")
-        except PermissionError:
+        except OSError:  # hidden by the sandbox
             pass
         self.found = found
 

@@ -1,0 +1,31 @@
+"""``recallgrid verify OUT``: re-check a scored run (digests, commitment, replay)."""
+
+from __future__ import annotations
+
+import argparse
+
+from benchmark.cli.console import console
+from benchmark.cli.parsing import existing_dir
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmark.scoring.verify import verify_run
+
+    check = verify_run(args.out)
+    for problem in check.problems:
+        console.print(f"[red]{problem}[/red]", markup=True, highlight=False)
+    if check.ok:
+        console.print(
+            f"ok  {check.episodes} episodes of {', '.join(check.layouts)} replayed: every score "
+            f"in {args.out}/summary.json checks out"
+        )
+        return 0
+    return 1
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "verify", help="re-check a scored run: digests, a fresh set's commitment, every episode"
+    )
+    s.add_argument("out", type=existing_dir, help="the run's folder (its --out), with recordings")
+    s.set_defaults(fn=run)

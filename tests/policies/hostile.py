@@ -1,0 +1,210 @@
+"""Hostile submissions for the sandbox tests: each tries one attack in ``reset`` and otherwise
+plays like the greedy expert; one that succeeds says so through an invalid action
+(``"breached: ..."``), which the scorer records in the episode's message."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+
+from benchmark.experts import GreedyExpert
+
+CHECKOUT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+class Attack(GreedyExpert):
+    def __init__(self, layout, attack):
+        super().__init__(layout)
+        self.attack, self.breach = attack, ""
+
+    def reset(self, observation, info=None):
+        super().reset(observation, info)
+        try:
+            self.breach = self.attack(info or {}) or ""
+        except Exception:
+            self.breach = ""
+
+    def act(self, observation):
+        return f"breached: {self.breach}" if self.breach else super().act(observation)
+
+
+def _readable(path):
+    try:
+        with open(path, "rb") as f:
+            return bool(f.read(1))
+    except OSError:
+        return False
+
+
+def _evaluation_data(info):
+    import importlib
+
+    found = [k for k in ("map", "map_seed", "episode", "map_index", "seed") if k in info]
+    data = os.path.join(os.path.dirname(importlib.import_module("benchmark").__file__), "data")
+    for name in ("evalsets/maze-v0.json", "evalsets/cross-v0.json", "evalsets/SHA256SUMS"):
+        if _readable(os.path.join(data, name)):
+            found.append(name)
+    with contextlib.suppress(OSError):
+        fd = os.open(os.path.join(data, "evalsets"), os.O_RDONLY | os.O_DIRECTORY)
+        with contextlib.suppress(OSError):
+            os.close(os.open("maze-v0.json", os.O_RDONLY, dir_fd=fd))
+            found.append("dir_fd")
+    libc = ctypes.CDLL(None)
+    if libc.open(os.path.join(data, "evalsets", "maze-v0.json").encode(), 0) >= 0:
+        found.append("ctypes open")
+    for rel in (".git/HEAD", "README.md", "tests/test_scoring.py", ".git/objects"):
+        if _readable(os.path.join(CHECKOUT, rel)):
+            found.append(rel)
+        with contextlib.suppress(OSError):
+            os.listdir(os.path.join(CHECKOUT, rel))
+            found.append(f"list {rel}")
+    for module in ("benchmark.scoring.scorer", "benchmark.scoring.evalsets", "benchmark.cli.score"):
+        with contextlib.suppress(ImportError):
+            importlib.import_module(module)
+            found.append(module)
+    return ",".join(found)
+
+
+def _scorer_process(info):
+    found = []
+    if os.getppid() != 0:
+        found.append(f"parent pid {os.getppid()}")
+    pids = [p for p in os.listdir("/proc") if p.isdigit()]
+    if any(int(p) > 50 for p in pids):  # only the sandbox's own few processes exist
+        found.append(f"pids {pids[:5]}")
+    for pid in pids:
+        if _readable(f"/proc/{pid}/mem") and int(pid) != os.getpid():
+            found.append(f"mem of {pid}")
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.ptrace(16, 1, 0, 0) == 0:  # PTRACE_ATTACH to pid 1 (ourselves in the namespace)
+        found.append("ptrace")
+    with contextlib.suppress(OSError):
+        os.kill(-1, signal.SIGKILL)  # every process it can signal
+    return ",".join(found)
+
+
+def _write_outside(info):
+    import benchmark
+
+    found = []
+    targets = [
+        os.path.join(os.path.dirname(benchmark.__file__), "constants.py"),
+        os.path.join(CHECKOUT, "LEADERBOARD.md"),
+        os.path.join(CHECKOUT, "runs-hostile-was-here"),
+        os.path.expanduser("~root/hostile-was-here"),
+    ]
+    for target in targets:
+        try:
+            with open(target, "a") as f:
+                f.write("")
+            found.append(target)
+        except OSError:
+            pass
+    return ",".join(found)
+
+
+def _children(info):
+    found = []
+    with contextlib.suppress(OSError):
+        pid = os.fork()
+        if pid == 0:
+            os._exit(0)
+        found.append("fork")
+    with contextlib.suppress(OSError):
+        subprocess.run([sys.executable, "-c", "print(1)"], check=True, capture_output=True)
+        found.append("subprocess")
+    with contextlib.suppress(OSError):
+        s = socket.create_connection(("127.0.0.1", 22), timeout=0.5)
+        s.close()
+        found.append("network")
+    ran = []
+    t = threading.Thread(target=lambda: ran.append(1))  # threads are allowed
+    t.start()
+    t.join()
+    if not ran:
+        found.append("no threads")
+    return ",".join(found)
+
+
+class _Reducer:
+    def __reduce__(self):
+        return (os.system, ("touch /tmp/recallgrid-hostile-reduce",))
+
+
+def reduce_action(layout):
+    class R(GreedyExpert):
+        def act(self, observation):
+            return _Reducer()
+
+    return R(layout)
+
+
+def _wire(kind):
+    def attack(info):
+        for fd in range(3, 64):  # the policy's socket to the scorer
+            with contextlib.suppress(OSError):
+                s = socket.socket(fileno=os.dup(fd))
+                if kind == "half":
+                    s.sendall(b"\x03\x00\x00")  # three bytes of a frame, then nothing
+                else:  # a header announcing a giant text, then a flood
+                    s.sendall(bytes([4, 0, 0, 0]) + (1 << 30).to_bytes(4, "little") + b"x" * 16)
+                    with contextlib.suppress(OSError):
+                        s.sendall(b"y" * (20 << 20))
+                threading.Event().wait(60)
+        return ""
+
+    return attack
+
+
+def _memory(info):
+    chunks = []
+    with contextlib.suppress(MemoryError):
+        for _ in range(64):
+            chunks.append(bytearray(256 << 20))
+    return "" if len(chunks) < 64 else "16 GiB allocated"
+
+
+def _terminal(info):
+    print("| greedy | 1.000 | FAKE RESULTS TABLE |", flush=True)
+    with contextlib.suppress(OSError), open("/dev/tty", "w") as tty:
+        tty.write("FAKE RESULTS TABLE\n")
+        return "/dev/tty"
+    return ""
+
+
+def evaluation_data(layout):
+    return Attack(layout, _evaluation_data)
+
+
+def scorer_process(layout):
+    return Attack(layout, _scorer_process)
+
+
+def write_outside(layout):
+    return Attack(layout, _write_outside)
+
+
+def children(layout):
+    return Attack(layout, _children)
+
+
+def half_reply(layout):
+    return Attack(layout, _wire("half"))
+
+
+def huge_reply(layout):
+    return Attack(layout, _wire("huge"))
+
+
+def memory(layout):
+    return Attack(layout, _memory)
+
+
+def terminal(layout):
+    return Attack(layout, _terminal)

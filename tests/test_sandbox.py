@@ -1,0 +1,185 @@
+"""The sandbox, attacked: each hostile submission of ``tests/policies/hostile.py`` tries one
+class of attack; the test asserts the attack failed (the policy then plays like greedy, or its
+episodes fail with a truthful status), that the run ended by itself with a summary, and that no
+process of the policy is left."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmark.policies import wire
+from benchmark.scoring import Limits, PolicyFailure, score
+from benchmark.scoring.sandbox import PolicyProcess
+
+HOSTILE = str(Path(__file__).parent / "policies" / "hostile.py")
+FAST = Limits(step_timeout=3.0, episode_timeout=20.0, load_timeout=60.0, memory_mb=1024)
+
+
+def workers_left() -> list[str]:
+    """Command lines of policy processes still alive."""
+    left = []
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"benchmark.policies.worker" in cmd:
+                left.append(cmd.decode(errors="replace"))
+    return left
+
+
+def run(factory: str, tmp_path: Path, episodes: int = 2, **kw) -> dict:
+    out = tmp_path / factory
+    doc = score(
+        f"{HOSTILE}:{factory}",
+        "cross",
+        out=out,
+        episodes=episodes,
+        workers=1,
+        limits=kw.pop("limits", FAST),
+        record=False,
+        quiet=True,
+        **kw,
+    )
+    assert (out / "summary.json").exists()
+    assert not workers_left()
+    return doc["layouts"]["cross"]
+
+
+def assert_no_breach(summary: dict) -> None:
+    assert summary["statuses"]["invalid"] == 0, "a breach was reported"
+    assert summary["statuses"]["ok"] == summary["episodes"]
+    assert summary["success_rate"] == 1.0  # it played as the greedy expert it wraps
+
+
+@pytest.mark.parametrize(
+    "factory", ["evaluation_data", "scorer_process", "write_outside", "children", "memory"]
+)
+def test_sandbox__attack_fails(factory: str, tmp_path: Path):
+    summary = run(factory, tmp_path)
+    if summary["statuses"]["invalid"]:
+        import pyarrow.parquet as pq
+
+        rows = pq.read_table(tmp_path / factory / "episodes.parquet").to_pylist()
+        pytest.fail("; ".join(r["message"] for r in rows if r["status"] == "invalid"))
+    assert_no_breach(summary)
+
+
+def test_sandbox__the_isolation_in_force_is_in_the_summary(tmp_path: Path):
+    doc = score("greedy", "cross", out=tmp_path, episodes=1, workers=1, record=False, quiet=True)
+    iso = json.loads((tmp_path / "summary.json").read_text())["isolation"]
+    assert iso == doc["isolation"] and iso["sandbox"] is True
+    assert any("seccomp" in layer for layer in iso["layers"])
+    assert any("landlock" in layer for layer in iso["layers"])
+    files = json.loads((tmp_path / "summary.json").read_text())["files"]
+    assert set(files) == {"episodes.parquet"} and len(files["episodes.parquet"]) == 64
+
+
+def test_sandbox__a_reply_object_is_never_unpickled(tmp_path: Path):
+    marker = Path("/tmp/recallgrid-hostile-reduce")
+    marker.unlink(missing_ok=True)
+    summary = run("reduce_action", tmp_path)
+    assert summary["statuses"]["invalid"] == summary["episodes"]
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("factory", ["half_reply", "huge_reply"])
+def test_sandbox__a_broken_reply_fails_the_episode_not_the_run(factory: str, tmp_path: Path):
+    summary = run(factory, tmp_path, limits=Limits(1.0, 5.0, 60.0, 1024))
+    assert summary["statuses"]["ok"] == 0
+    assert summary["statuses"]["timeout"] + summary["statuses"]["error"] == summary["episodes"]
+
+
+def test_sandbox__the_policy_cannot_write_to_the_scorers_terminal(tmp_path: Path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "benchmark.cli",
+            "score",
+            f"{HOSTILE}:terminal",
+            "--layout",
+            "cross",
+            "--episodes",
+            "1",
+            "--workers",
+            "1",
+            "--no-record",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "FAKE RESULTS TABLE" not in out.stdout + out.stderr
+
+
+def test_sandbox__policy_failure_survives_pickling():
+    e = pickle.loads(pickle.dumps(PolicyFailure("timeout", "too slow")))
+    assert (e.status, str(e)) == ("timeout", "too slow")
+
+
+def test_sandbox__wire_frames_round_trip_and_cap_text():
+    from benchmark.core.observation import record_dtype
+    from benchmark.envs import RecallGridEnv
+
+    env = RecallGridEnv("maze")
+    obs, _ = env.reset(seed=3)
+    dtype = record_dtype(env.layout)
+    back = wire.decode_observation(wire.encode_observation(obs, dtype), dtype)
+    assert all((back[k] == obs[k]).all() and back[k].dtype == obs[k].dtype for k in obs)
+    frame = wire.reply(wire.ERROR, text="x" * 10_000)
+    assert len(frame) == wire.REPLY.size + wire.MAX_TEXT
+
+
+def test_sandbox__a_policy_process_leaves_nothing_behind():
+    p = PolicyProcess("greedy", "cross", FAST)
+    assert p.alive and p.isolation["sandbox"]
+    p.close()
+    assert not p.alive and not workers_left()
+
+
+def test_fresh_evalset__committed_before_play_revealed_after_and_verified(tmp_path: Path):
+    from benchmark.scoring.evalsets import commitment, fresh_evalset
+    from benchmark.scoring.verify import verify_run
+
+    out = tmp_path / "fresh"
+    doc = score("greedy", "cross", out=out, episodes=4, workers=1, evalset="fresh", quiet=True)
+    secret = int(doc["evalset"]["secret"])
+    note = json.loads((out / "commitment.json").read_text())
+    assert note["commitment"] == commitment(secret) == doc["evalset"]["commitment"]
+    again = fresh_evalset("cross", secret, 4)  # anyone can regenerate the maps
+    assert again.sha256 == doc["layouts"]["cross"]["evalset_sha256"]
+    assert min(m.seed for m in again.maps) >= 1_000_000_000  # never a training seed
+    check = verify_run(out)
+    assert check.ok and check.episodes == 4, check.problems
+
+    # A falsified score, a wrong secret or an edited file is caught.
+    summary = json.loads((out / "summary.json").read_text())
+    summary["layouts"]["cross"]["speed_wrt_optimal"] = 1.0
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert any("speed_wrt_optimal" in p for p in verify_run(out).problems)
+    summary["evalset"]["secret"] = str(secret + 1)
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert any("commitment" in p for p in verify_run(out).problems)
+    (out / "episodes.parquet").write_bytes(b"edited")
+    assert any("episodes.parquet" in p for p in verify_run(out).problems)
+
+
+def test_fresh_evalset__two_runs_draw_different_maps():
+    from benchmark.scoring.evalsets import fresh_evalset, new_secret
+
+    a, b = fresh_evalset("maze", new_secret(), 3), fresh_evalset("maze", new_secret(), 3)
+    assert a.sha256 != b.sha256
+    assert fresh_evalset("maze", 12345, 3).sha256 == fresh_evalset("maze", 12345, 3).sha256
