@@ -132,3 +132,16 @@ class HierarchicalPolicy:
     def subgoal(self) -> int:
         """The item the agent heads for, or ``SUBGOAL_RECALL`` for the initial position."""
         return self._subgoal
+
+    # The batched protocol: one forward pass a step for every map of a lockstep run.
+
+    def reset_batch(self, observations: dict[str, np.ndarray], info: Any = None) -> None:
+        self.controller.begin(len(observations["position"]))
+        self._subgoals = np.full(len(observations["position"]), SUBGOAL_NONE, np.int64)
+
+    def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        actions, self._subgoals, _ = self.controller.act(observations)
+        return actions
+
+    def subgoal_batch(self) -> np.ndarray:
+        return self._subgoals

@@ -224,6 +224,14 @@ class RL2Policy:
     def act(self, observation: dict[str, np.ndarray]) -> int:
         return int(self.actor.greedy({k: np.asarray(v)[None] for k, v in observation.items()})[0])
 
+    # The batched protocol: one forward pass a step for every map of a lockstep run.
+
+    def reset_batch(self, observations: dict[str, np.ndarray], info: Any = None) -> None:
+        self.actor = RL2Actor(self.actor.layout, self.actor.net, len(observations["position"]))
+
+    def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        return self.actor.greedy(observations)
+
 
 class RL2Trainer(Run):
     """PPO over ``envs`` maps at once; ``run()`` trains (resuming if ``cfg.resume``)."""

@@ -1,12 +1,17 @@
-"""Scoring with the policy's sandbox on and off, side by side on this machine.
+"""Scoring speed on this machine, each figure side by side with its reference in one run.
 
-Prints, for the greedy expert on all 640 evaluation maps (no recording, 2 workers), the wall time
-of a run with the kernel sandbox and of one with a plain process (``--no-sandbox``, the isolation
-of earlier releases minus its audit hook), alternated and best of ``--repeats``; then the time
-from starting a policy process to its first action, sandboxed and bare (median of ``--starts``).
-Targets (issue #12): at most 1.2x slower; start-up at most 0.5 s over a bare process.
+1. The sandbox (issue #12): greedy on all 640 maps (no recording, 2 workers), map by map, with
+   the kernel sandbox and with a plain process (``--no-sandbox``); the time from starting a
+   policy process to its first action, sandboxed and bare. Targets: at most 1.2x slower; at most
+   0.5 s more to the first action.
+2. Lockstep play of batched policies (issue #13): policy steps per second of ``random`` on the
+   160 Cross maps, lockstep against map by map; one committed checkpoint on its layout's 160
+   maps, wall time including start-up, lockstep against map by map. Targets: at least 200,000
+   steps/s; at most 3 s for a checkpoint.
 
-    python scripts/bench_scoring.py [--repeats 2] [--starts 7]
+Wall times are best of ``--repeats``, alternating the sides.
+
+    python scripts/bench_scoring.py [--repeats 2] [--starts 5]
 """
 
 from __future__ import annotations
@@ -14,17 +19,30 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 from benchmark.envs import RecallGridEnv
 from benchmark.scoring import Limits, score
 from benchmark.scoring.sandbox import PolicyProcess
 
+CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "cross" / "cql" / "seed0")
 
-def score_time(sandbox: bool, workers: int) -> float:
+
+def score_time(sandbox: bool, workers: int, batch: bool = False) -> float:
     t = time.perf_counter()
-    doc = score("greedy", "all", workers=workers, record=False, quiet=True, sandbox=sandbox)
+    doc = score(
+        "greedy", "all", workers=workers, record=False, quiet=True, sandbox=sandbox, batch=batch
+    )
     assert all(s["success_rate"] == 1.0 for s in doc["layouts"].values())
     return time.perf_counter() - t
+
+
+def play_time(policy: str, layout: str, batch: bool) -> tuple[float, int]:
+    """(wall seconds, policy steps) of scoring ``policy`` on a layout's 160 maps."""
+    t = time.perf_counter()
+    doc = score(policy, layout, workers=2, record=False, quiet=True, batch=batch)
+    s = doc["layouts"][layout]
+    return time.perf_counter() - t, round(s["mean_steps"] * s["episodes"])
 
 
 def first_action(sandbox: bool) -> float:
@@ -57,6 +75,18 @@ def main() -> None:
     print(f"policy start to first action (median of {args.starts})")
     print(f"  plain process  {starts[0]:6.3f} s")
     print(f"  sandbox        {starts[1]:6.3f} s   +{starts[1] - starts[0]:.3f} s (target <= 0.5 s)")
+    for policy, layout in (("random", "cross"), (CHECKPOINT, "cross")):
+        best: dict[bool, tuple[float, int]] = {}
+        for _ in range(args.repeats):
+            for batch in (False, True):
+                got = play_time(policy, layout, batch)
+                best[batch] = min(best.get(batch, got), got)
+        name = "random" if policy == "random" else "checkpoint cross/cql/seed0"
+        print(f"{name} on the 160 {layout} maps, 2 workers (best of {args.repeats})")
+        for batch, label in ((False, "map by map"), (True, "lockstep  ")):
+            secs, steps = best[batch]
+            print(f"  {label}   {secs:6.2f} s   {steps / secs:10,.0f} policy steps/s")
+        print(f"  speed-up     {best[False][0] / best[True][0]:.1f}x")
 
 
 if __name__ == "__main__":

@@ -61,7 +61,8 @@ def assert_no_breach(summary: dict) -> None:
 
 
 @pytest.mark.parametrize(
-    "factory", ["evaluation_data", "scorer_process", "write_outside", "children", "memory"]
+    "factory",
+    ["evaluation_data", "scorer_process", "write_outside", "children", "memory", "escape"],
 )
 def test_sandbox__attack_fails(factory: str, tmp_path: Path):
     summary = run(factory, tmp_path)
@@ -183,3 +184,64 @@ def test_fresh_evalset__two_runs_draw_different_maps():
     a, b = fresh_evalset("maze", new_secret(), 3), fresh_evalset("maze", new_secret(), 3)
     assert a.sha256 != b.sha256
     assert fresh_evalset("maze", 12345, 3).sha256 == fresh_evalset("maze", 12345, 3).sha256
+
+
+# ---------------------------------------------------------------------------------------------
+# The batched protocol: lockstep play gives what map-by-map play gives, to the byte.
+
+
+@pytest.mark.parametrize(
+    ("policy", "layout"),
+    [("greedy", "maze"), ("random", "cross"), ("checkpoints/cross/cql/seed0", "cross")],
+)
+def test_lockstep__same_outputs_as_map_by_map(policy: str, layout: str, tmp_path: Path):
+    spec = str(Path(__file__).resolve().parents[1] / policy) if "/" in policy else policy
+    kw = {"episodes": 24, "workers": 1, "quiet": True, "limits": FAST}
+    a = score(spec, layout, out=tmp_path / "lockstep", **kw)
+    b = score(spec, layout, out=tmp_path / "per-map", batch=False, **kw)
+    strip = lambda d: {**d, "files": {k: v for k, v in d["files"].items() if k.endswith("parquet")}}  # noqa: E731
+    assert strip(a) == strip(b)
+    for name in ("episodes.parquet",):
+        assert (tmp_path / "lockstep" / name).read_bytes() == (
+            tmp_path / "per-map" / name
+        ).read_bytes()
+    rec = next((tmp_path / "lockstep" / "recordings").glob("*.mcap")).name
+    assert (tmp_path / "lockstep" / "recordings" / rec).read_bytes() == (
+        tmp_path / "per-map" / "recordings" / rec
+    ).read_bytes()
+
+
+BATCHED = str(Path(__file__).parent / "policies" / "batched.py")
+
+
+def test_lockstep__a_failing_batch_call_fails_every_live_episode(tmp_path: Path):
+    doc = score(
+        f"{BATCHED}:raises_at_step_3",
+        "cross",
+        episodes=5,
+        workers=1,
+        record=False,
+        quiet=True,
+        limits=FAST,
+        out=tmp_path,
+    )
+    s = doc["layouts"]["cross"]
+    assert s["statuses"]["error"] == 5
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(tmp_path / "episodes.parquet").to_pylist()
+    assert all("every live map" in r["message"] and r["steps"] == 3 for r in rows)
+
+
+def test_lockstep__an_invalid_row_fails_that_episode_only(tmp_path: Path):
+    doc = score(
+        f"{BATCHED}:bad_row_0",
+        "cross",
+        episodes=5,
+        workers=1,
+        record=False,
+        quiet=True,
+        limits=FAST,
+    )
+    s = doc["layouts"]["cross"]["statuses"]
+    assert s["invalid"] == 1 and s["ok"] == 4

@@ -238,7 +238,7 @@ def test_resume__a_killed_run_resumes_to_what_a_clean_run_writes(tmp_path):
     rc, text = _cli(tmp_path, out, "cross", 8, 1, "--resume", played="played3")
     assert rc == 0, text
     assert sorted(_played(tmp_path / "played3")) == list(range(k, 8))  # only the missing maps
-    assert f"{k} of 8 episodes recovered" in text
+    assert k == 0 or f"{k} of 8 episodes recovered" in text
 
     rc, text = _cli(tmp_path, clean, "cross", 8, 1, played="played4")
     assert rc == 0, text
@@ -334,7 +334,7 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
 ):
     from benchmark.scoring import scorer
 
-    kw = {"episodes": 3, "workers": 1, "limits": FAST, "quiet": True}
+    kw = {"episodes": 3, "workers": 1, "limits": FAST, "quiet": True, "batch": False}
     doc = score("greedy", "cross", out=tmp_path, **kw)
     rec = tmp_path / "recordings"
     mcap, rrd = (rec / "greedy-cross.mcap").read_bytes(), rrd_rows(rec / "greedy-cross.rrd")

@@ -69,3 +69,19 @@ class GreedyExpert:
     def subgoal(self) -> int:
         """The item index it is heading for."""
         return self._subgoal
+
+    # The batched protocol: one call a step for every map of a lockstep run.
+
+    def reset_batch(self, observations: dict[str, np.ndarray], info: Any = None) -> None:
+        self._subgoals = np.full(len(observations["position"]), SUBGOAL_NONE, np.int64)
+
+    def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        cols = self.layout.board.cols
+        pos = cells(np.asarray(observations["position"]), cols)
+        item_cells = cells(np.asarray(observations["item_positions"]), cols)
+        present = np.asarray(observations["items_present"], bool)
+        actions, self._subgoals = greedy_choice(self.layout, pos, item_cells, present)
+        return actions
+
+    def subgoal_batch(self) -> np.ndarray:
+        return self._subgoals

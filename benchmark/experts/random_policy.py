@@ -30,3 +30,16 @@ class RandomPolicy:
 
     def subgoal(self) -> int:
         return SUBGOAL_NONE
+
+    # The batched protocol: each row draws from its own stream, as it would alone.
+
+    def reset_batch(self, observations: dict[str, np.ndarray], info: Any = None) -> None:
+        rows = [
+            {k: v[b] for k, v in observations.items()} for b in range(len(observations["position"]))
+        ]
+        self._rngs = [
+            np.random.Generator(np.random.PCG64([self._seed, observation_seed(o)])) for o in rows
+        ]
+
+    def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        return np.array([int(r.integers(NUM_ACTIONS)) for r in self._rngs], np.int64)

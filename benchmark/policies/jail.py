@@ -72,7 +72,30 @@ DENIED_SYSCALLS = (
     "kcmp",
     "open_by_handle_at",
     "name_to_handle_at",
+    # the new mount API: a clone of a mount tree sees under the tmpfs that hides the scorer's
+    "open_tree",
+    "open_tree_attr",
+    "move_mount",
+    "fsopen",
+    "fsconfig",
+    "fsmount",
+    "fspick",
+    "mount_setattr",
+    # memory outside the address-space limit
+    "memfd_create",
+    "memfd_secret",
+    "shmget",
+    # leaving the process group, whose end the scorer's kill relies on
+    "setsid",
+    "setpgid",
 )
+AF_UNIX = 1
+PR_SET_PDEATHSIG_ARG = 1
+MOUNT_ATTR_RDONLY, MOUNT_ATTR_NOSUID, MOUNT_ATTR_NODEV = 1, 2, 4
+AT_FDCWD, AT_RECURSIVE = -100, 0x8000
+SYS_MOUNT_SETATTR = 442  # the same number on every architecture (new syscalls are unified)
+PR_CAPBSET_DROP, PR_CAP_AMBIENT, PR_CAP_AMBIENT_CLEAR_ALL = 24, 47, 4
+CAP_LAST = 63
 
 
 class JailError(RuntimeError):
@@ -89,6 +112,7 @@ class JailSpec:
     memory_mb: int = 4096
     cpu_seconds: int = 3600
     tmp_mb: int = 256
+    max_threads: int = 256
 
 
 def _libc() -> ctypes.CDLL:
@@ -125,8 +149,60 @@ def _mount(libc: ctypes.CDLL, src: str, target: str, fstype: str | None, flags: 
     _check(ret, f"mounts: mount {fstype or 'bind'} on {target}")
 
 
+class _MountAttr(ctypes.Structure):
+    _fields_ = [
+        ("attr_set", ctypes.c_uint64),
+        ("attr_clr", ctypes.c_uint64),
+        ("propagation", ctypes.c_uint64),
+        ("userns_fd", ctypes.c_uint64),
+    ]
+
+
+def _read_only_everywhere(libc: ctypes.CDLL) -> None:
+    """Every inherited mount read-only and nosuid: the policy's uid is the scorer's outside,
+    so without this it could chmod, chown, utime or setxattr the scorer's files, which Landlock
+    does not govern."""
+    attr = _MountAttr(MOUNT_ATTR_RDONLY | MOUNT_ATTR_NOSUID, 0, 0, 0)  # devices: Landlock
+    ret = libc.syscall(
+        ctypes.c_long(SYS_MOUNT_SETATTR),
+        ctypes.c_int(AT_FDCWD),
+        ctypes.c_char_p(b"/"),
+        ctypes.c_uint(AT_RECURSIVE),
+        ctypes.byref(attr),
+        ctypes.c_size_t(ctypes.sizeof(attr)),
+    )
+    _check(ret, "mounts: every inherited mount read-only (mount_setattr)")
+
+
+def _drop_capabilities(libc: ctypes.CDLL) -> None:
+    """No capability left, in any set: a process is root of its user namespace when it enters
+    it, and with CAP_SYS_ADMIN there it could look under the mounts that hide the scorer."""
+    for cap in range(CAP_LAST + 1):
+        libc.prctl(PR_CAPBSET_DROP, cap, 0, 0, 0)  # past the last one the kernel knows: EINVAL
+    libc.prctl(PR_CAP_AMBIENT, PR_CAP_AMBIENT_CLEAR_ALL, 0, 0, 0)
+
+    class Header(ctypes.Structure):
+        _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+    class Data(ctypes.Structure):
+        _fields_ = [
+            ("effective", ctypes.c_uint32),
+            ("permitted", ctypes.c_uint32),
+            ("inheritable", ctypes.c_uint32),
+        ]
+
+    header, data = Header(0x20080522, 0), (Data * 2)()  # _LINUX_CAPABILITY_VERSION_3
+    _check(libc.capset(ctypes.byref(header), data), "capabilities: capset(none)")
+    with open("/proc/self/status") as f:
+        eff = next(line.split()[1] for line in f if line.startswith("CapEff:"))
+    if int(eff, 16):
+        raise JailError(f"capabilities: still effective after the drop: {eff}")
+    ctypes.set_errno(0)  # the drops past the kernel's last capability left EINVAL behind
+
+
 def _mounts(libc: ctypes.CDLL, spec: JailSpec) -> None:
     _mount(libc, "none", "/", None, MS_REC | MS_PRIVATE, "")
+    _read_only_everywhere(libc)
     _mount(libc, "proc", "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC, "")
     tmp = f"size={spec.tmp_mb}m,mode=1777"
     # Folders of the submission under /tmp stay visible: held open across the new tmpfs, then
@@ -182,6 +258,8 @@ def _limits(spec: JailSpec) -> None:
         (resource.RLIMIT_NOFILE, 256),
         (resource.RLIMIT_CPU, spec.cpu_seconds),
         (resource.RLIMIT_CORE, 0),
+        # Counted in the policy's own user namespace (kernel 5.14 on): threads included.
+        (resource.RLIMIT_NPROC, spec.max_threads),
     ):
         try:
             resource.setrlimit(res, (value, value))
@@ -202,6 +280,11 @@ def _seccomp() -> None:
             except Exception:  # a syscall this architecture does not have
                 continue
         f.add_rule(sc.ERRNO(errno.ENOSYS), "clone3")
+        # Sockets of the unix family only (no vsock, netlink, packet: the network namespace
+        # does not govern every family); the death signal stays where the jail set it.
+        f.add_rule(sc.ERRNO(errno.EPERM), "socket", sc.Arg(0, sc.NE, AF_UNIX))
+        f.add_rule(sc.ERRNO(errno.EPERM), "socketpair", sc.Arg(0, sc.NE, AF_UNIX))
+        f.add_rule(sc.ERRNO(errno.EPERM), "prctl", sc.Arg(0, sc.EQ, PR_SET_PDEATHSIG_ARG))
         # clone without CLONE_THREAD makes a process: denied; threads are allowed.
         f.add_rule(sc.ERRNO(errno.EPERM), "clone", sc.Arg(0, sc.MASKED_EQ, CLONE_THREAD, 0))
         f.load()
@@ -220,6 +303,11 @@ def enter(spec: JailSpec) -> dict[str, object]:
     """
     libc = _libc()
     _die_with(libc)  # the scorer kills this process: everything below dies with it
+    try:  # before any layer: finding libseccomp runs ldconfig
+        import landlock  # noqa: F401
+        import pyseccomp  # noqa: F401
+    except (ImportError, OSError, RuntimeError) as e:
+        raise JailError(f"the landlock and pyseccomp packages, and libseccomp: {e}") from None
     _namespaces(libc)
     pid = os.fork()
     if pid:  # outside the new PID namespace: wait for the tree, then go
@@ -230,6 +318,7 @@ def enter(spec: JailSpec) -> dict[str, object]:
             os._exit(code if code >= 0 else 128 - code)
     _die_with(libc)  # PID 1 dies with its parent, and the kernel then kills the tree
     _mounts(libc, spec)
+    _drop_capabilities(libc)
     abi = _landlock(spec)
     _limits(spec)
     libc.prctl(PR_SET_DUMPABLE, 0, 0, 0, 0)  # no /proc/<pid>/mem, no core
@@ -239,13 +328,16 @@ def enter(spec: JailSpec) -> dict[str, object]:
         "layers": [
             "user, pid, mount, network, ipc and uts namespaces",
             f"uid {INSIDE_UID} inside the user namespace, no capabilities outside it",
-            "fresh /proc, private /tmp and /dev/shm, scorer modules and data hidden",
+            "every inherited mount read-only; fresh /proc, private /tmp and /dev/shm; scorer "
+            "modules and data hidden",
+            "no capabilities (effective, permitted, bounding, ambient)",
             f"landlock (ABI {abi}): read-only runtime, packages and submission; write /tmp only",
             f"rlimits: address space {spec.memory_mb} MiB, file size {spec.tmp_mb} MiB, "
-            f"256 files, CPU {spec.cpu_seconds} s, no core",
+            f"256 files, {spec.max_threads} threads, CPU {spec.cpu_seconds} s, no core",
             "no_new_privs, not dumpable",
-            "seccomp: no ptrace, process_vm_*, fork or exec (threads only), mount, namespaces, "
-            "bpf, keyrings, perf, io_uring, userfaultfd",
+            "seccomp: no ptrace, process_vm_*, fork or exec (threads only), mount (old and new "
+            "API), namespaces, setsid/setpgid, death-signal change, memfd, SysV shm, sockets "
+            "other than unix, bpf, keyrings, perf, io_uring, userfaultfd",
         ],
         "python": sys.version.split()[0],
     }

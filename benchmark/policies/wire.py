@@ -8,6 +8,10 @@ int64 fields) followed by at most ``MAX_TEXT`` bytes of UTF-8 text. The scorer r
 without blocking, against its deadline, and validates every field before it uses one: a reply
 that is late, half sent, too long or of the wrong kind is a failure of the policy, never of the
 scorer.
+
+Batched policies (``act_batch``) get one ``RESET_BATCH`` / ``ACT_BATCH`` frame per step with the
+records of every map of the lockstep run, and answer one ``ACTIONS`` frame: its length field
+counts exactly ``16 * B`` bytes of int64 actions and subgoals, which the scorer checks.
 """
 
 from __future__ import annotations
@@ -19,14 +23,14 @@ import numpy as np
 from benchmark.core.observation import OBS_KEYS
 
 # Scorer -> policy
-LOAD, RESET, ACT, CLOSE = 1, 2, 3, 4
+LOAD, RESET, ACT, CLOSE, RESET_BATCH, ACT_BATCH = 1, 2, 3, 4, 5, 6
 REQUEST = struct.Struct("<BI")  # kind, payload length
 # Policy -> scorer
-READY, DONE, ACTION, ERROR, LOAD_ERROR, INVALID, JAILED = 1, 2, 3, 4, 5, 6, 7
+READY, DONE, ACTION, ERROR, LOAD_ERROR, INVALID, JAILED, ACTIONS = 1, 2, 3, 4, 5, 6, 7, 8
 REPLY = struct.Struct("<BxxxIqq")  # kind, text length, a, b
 MAX_TEXT = 2048  # bytes of an error text; longer is cut by the sender, refused by the reader
-MAX_REQUEST = 1 << 20
-READY_SUBGOALS, READY_PRIVILEGED = 1, 2  # flags in a READY frame's ``a``
+MAX_BATCH = 4096  # observations in one batched frame
+READY_SUBGOALS, READY_PRIVILEGED, READY_BATCHED = 1, 2, 4  # flags in a READY frame's ``a``
 
 
 def encode_observation(observation: dict[str, np.ndarray], dtype: np.dtype) -> bytes:
@@ -54,3 +58,25 @@ def reply(kind: int, a: int = 0, b: int = 0, text: str = "") -> bytes:
     """One policy-to-scorer frame (the text cut to ``MAX_TEXT`` bytes)."""
     raw = text.encode("utf-8", "replace")[:MAX_TEXT]
     return REPLY.pack(kind, len(raw), a, b) + raw
+
+
+def encode_batch(observations: dict[str, np.ndarray], dtype: np.dtype) -> bytes:
+    """The records of a batch of observations (leading axis ``B``), one after another."""
+    records = np.zeros(len(observations["position"]), dtype)
+    for k in OBS_KEYS:
+        records[k] = observations[k]
+    return records.tobytes()
+
+
+def decode_batch(data: bytes, dtype: np.dtype) -> dict[str, np.ndarray]:
+    """A batch observation dict of read-only views of ``data`` (whole records only)."""
+    if len(data) % dtype.itemsize or not 0 < len(data) // dtype.itemsize <= MAX_BATCH:
+        raise ValueError(f"a batch of {len(data)} bytes: not 1-{MAX_BATCH} records")
+    records = np.frombuffer(data, dtype)
+    return {k: records[k] for k in OBS_KEYS}
+
+
+def actions_reply(actions: np.ndarray, subgoals: np.ndarray) -> bytes:
+    """The ACTIONS frame of a batch: ``B`` int64 actions, then ``B`` int64 subgoals."""
+    body = actions.astype("<i8").tobytes() + subgoals.astype("<i8").tobytes()
+    return REPLY.pack(ACTIONS, len(body), len(actions), 0) + body

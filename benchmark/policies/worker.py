@@ -50,6 +50,26 @@ def _act_reply(policy: Any, observation: dict, subgoals: bool, check_action: Any
     return wire.reply(wire.ACTION, action, goal)
 
 
+def _batch_reply(policy: Any, observations: dict, subgoals: bool) -> bytes:
+    import numpy as np
+
+    n = len(observations["position"])
+    raw = np.asarray(policy.act_batch(observations))
+    if raw.shape != (n,) or raw.dtype.kind not in "iu":
+        return wire.reply(
+            wire.INVALID, text=f"act_batch returned {raw.dtype} {raw.shape}, expected ({n},) ints"
+        )
+    goals = np.full(n, -2, np.int64)
+    if subgoals:
+        g = np.asarray(policy.subgoal_batch())
+        if g.shape != (n,) or g.dtype.kind not in "iu":
+            return wire.reply(
+                wire.INVALID, text=f"subgoal_batch returned {g.dtype} {g.shape}, expected ({n},)"
+            )
+        goals = g
+    return wire.actions_reply(np.clip(raw, -1, 2**31), np.clip(goals, -(2**31), 2**31))
+
+
 def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
     """Load the submission for ``layout_name`` and answer frames until CLOSE or EOF."""
     from benchmark.core.observation import record_dtype
@@ -68,9 +88,14 @@ def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
         except BaseException as e:
             sock.sendall(wire.reply(wire.LOAD_ERROR, text=f"submission {spec!r}: {e!r}"))
             return None
-        subgoals = has_subgoals(policy)
-        flags = (wire.READY_SUBGOALS if subgoals else 0) | (
-            wire.READY_PRIVILEGED if getattr(policy, "privileged", False) else 0
+        batched = callable(getattr(policy, "act_batch", None))
+        subgoals = (
+            callable(getattr(policy, "subgoal_batch", None)) if batched else has_subgoals(policy)
+        )
+        flags = (
+            (wire.READY_SUBGOALS if subgoals else 0)
+            | (wire.READY_PRIVILEGED if getattr(policy, "privileged", False) else 0)
+            | (wire.READY_BATCHED if batched else 0)
         )
         sock.sendall(wire.reply(wire.READY, flags))
         info = {"layout": layout.name, "horizon": layout.horizon, "goal_score": layout.goal_score}
@@ -90,6 +115,19 @@ def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
             loaded = load(payload.decode())
             continue
         try:
+            if kind in (wire.RESET_BATCH, wire.ACT_BATCH):
+                batch = wire.decode_batch(payload, dtype)
+                if kind == wire.RESET_BATCH:
+                    reset_batch = getattr(policy, "reset_batch", None)
+                    if callable(reset_batch):
+                        reset_batch(batch, dict(info))
+                    out = wire.reply(wire.DONE)
+                else:
+                    out = _batch_reply(
+                        policy, batch, callable(getattr(policy, "subgoal_batch", None))
+                    )
+                sock.sendall(out)
+                continue
             obs = wire.decode_observation(payload, dtype)
             if kind == wire.RESET:
                 reset = getattr(policy, "reset", None)
@@ -97,7 +135,7 @@ def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
                     reset(obs, dict(info))
                 out = wire.reply(wire.DONE)
             else:
-                out = _act_reply(policy, obs, subgoals, check_action)
+                out = _act_reply(policy, obs, has_subgoals(policy), check_action)
         except MemoryError:
             out = wire.reply(wire.ERROR, text="MemoryError (the policy's memory limit)")
         except BaseException:

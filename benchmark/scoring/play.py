@@ -8,9 +8,14 @@ next. The environment lives in the worker and the policy in its own process
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
+from benchmark.core.observation import observe
+from benchmark.core.rules import init_state, step
 from benchmark.envs.env import RecallGridEnv, check_action
 from benchmark.policies.submission import is_privileged, load_policy
 from benchmark.recording.episode import EpisodeLog
@@ -71,23 +76,7 @@ def play_episode(
 ) -> EpisodeLog:
     m = evalset.maps[i]
     obs, info = env.reset(options={"map": m})
-    meta = {
-        "layout": chunk.layout,
-        "map_index": i,
-        "map_seed": m.seed,
-        "evalset": evalset.name,
-        "evalset_sha256": evalset.sha256,
-        "policy": chunk.policy,
-        "versions": versions(),
-    }
-    log = EpisodeLog(
-        meta=meta,
-        start_cell=m.start_cell,
-        item_cells=m.item_cells.tolist(),
-        item_types=m.item_types.tolist(),
-        hidden_values=m.values.tolist(),
-        optimal_length=evalset.optimal_lengths[i],
-    )
+    log = _new_log(evalset, i, chunk)
     if isinstance(runner, _InProcess):
         runner.map = m  # the privileged reference alone is handed the map
     deadline = time.monotonic() + chunk.limits.episode_timeout
@@ -178,7 +167,18 @@ def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
 def check_submission(
     policy: str, layout: str = "maze", limits: Limits | None = None, sandbox: bool = True
 ) -> dict[str, Any]:
-    """Load the submission once in its own process; the isolation it ran under.
+    """Load the submission once in its own process; the isolation it ran under."""
+    isolation, runner = open_submission(policy, layout, limits, sandbox)
+    if runner is not None:
+        runner.close()
+    return isolation
+
+
+def open_submission(
+    policy: str, layout: str = "maze", limits: Limits | None = None, sandbox: bool = True
+) -> tuple[dict[str, Any], PolicyProcess | None]:
+    """Load the submission in its own process: (the isolation in force, the running process;
+    None for the privileged reference, which plays in the scorer's process).
 
     Raises ``PolicyFailure`` if it cannot load, ``SandboxUnavailable`` if the sandbox cannot be
     set up here."""
@@ -186,13 +186,104 @@ def check_submission(
         from benchmark.maps.layouts import load_layout
 
         load_policy(policy, load_layout(layout))
-        return dict(_InProcess.isolation)
+        return dict(_InProcess.isolation), None
     try:
-        runner = PolicyProcess(policy, layout, limits or Limits(), sandbox)
+        return_runner = PolicyProcess(policy, layout, limits or Limits(), sandbox)
     except SandboxUnavailable as e:
         raise SandboxUnavailable(
             f"the policy's sandbox cannot be set up here ({e}); score trusted local code with "
             "--no-sandbox (sandbox=False), which the summary records"
         ) from None
-    runner.close()
-    return runner.isolation
+    return return_runner.isolation, return_runner
+
+
+def _new_log(evalset: EvalSet, i: int, chunk: Chunk) -> EpisodeLog:
+    m = evalset.maps[i]
+    meta = {
+        "layout": chunk.layout,
+        "map_index": i,
+        "map_seed": m.seed,
+        "evalset": evalset.name,
+        "evalset_sha256": evalset.sha256,
+        "policy": chunk.policy,
+        "versions": versions(),
+    }
+    return EpisodeLog(
+        meta=meta,
+        start_cell=m.start_cell,
+        item_cells=m.item_cells.tolist(),
+        item_types=m.item_types.tolist(),
+        hidden_values=m.values.tolist(),
+        optimal_length=evalset.optimal_lengths[i],
+    )
+
+
+def play_lockstep(
+    runner: PolicyProcess, evalset: EvalSet, indices: Sequence[int], chunk: Chunk
+) -> list[EpisodeLog]:
+    """The maps ``indices`` played at once through the batched core by a batched policy: one
+    ``act_batch`` call a step for every map (an ended episode's row keeps its last observation,
+    and its action is not used). Per episode the same log as :func:`play_episode` gives."""
+    maps = [evalset.maps[i] for i in indices]
+    logs = [_new_log(evalset, i, chunk) for i in indices]
+    state = init_state(evalset.layout, maps)
+    live = np.ones(len(maps), bool)
+    obs = observe(state)
+    limits = chunk.limits
+    deadline = time.monotonic() + limits.episode_timeout
+
+    def fail_live(e: PolicyFailure, when: str) -> None:
+        for b in np.flatnonzero(live):
+            logs[b].status = e.status
+            logs[b].message = _short(f"{when}: the batched call failed for every live map: {e}")
+        live[:] = False
+
+    steps: list[tuple[np.ndarray, ...]] = []  # per step, (B,) columns of what it did
+    try:
+        runner.reset_batch(obs, min(limits.step_timeout, limits.episode_timeout))
+    except PolicyFailure as e:
+        fail_live(e, "reset")
+    while live.any():
+        step_no = len(steps)
+        try:
+            budget = min(limits.step_timeout, deadline - time.monotonic())
+            actions, goals = runner.act_batch(obs, budget)
+        except PolicyFailure as e:
+            fail_live(e, f"step {step_no}")
+            break
+        bad = runner.invalid_rows(actions, goals) & live
+        for b in np.flatnonzero(bad):
+            logs[b].status = "invalid"
+            logs[b].message = (
+                f"step {int(state.steps[b])}: act_batch: invalid action {int(actions[b])} "
+                f"or subgoal {int(goals[b])} in row {b}"
+            )
+            state.done[b] = True  # the scorer ends it; the core steps it no more
+        live &= ~bad
+        if chunk.keep_observations:
+            for b in np.flatnonzero(live):
+                logs[b].observations.append({k: v[b] for k, v in obs.items()})
+        stepped = live.copy()
+        t = step(state, np.where(live, actions, 0))
+        inventory, pos = state.inventory.copy(), state.pos.copy()
+        steps.append(
+            (stepped, actions, goals, t["reward"], t["picked"], t["revealed"], inventory, pos)
+        )
+        ended = live & (t["terminated"] | t["truncated"])
+        for b in np.flatnonzero(ended):
+            logs[b].success = bool(t["terminated"][b])
+        live &= ~ended
+        obs = observe(state)
+    if steps:  # each episode's columns, from the steps it took
+        cols = [np.stack(c) for c in zip(*steps, strict=True)]  # each (T, B)
+        took = cols[0]
+        for j, log in enumerate(logs):
+            rows = took[:, j]
+            log.actions, log.subgoals = cols[1][rows, j].tolist(), cols[2][rows, j].tolist()
+            log.rewards, log.picked = cols[3][rows, j].tolist(), cols[4][rows, j].tolist()
+            log.revealed, log.inventory = cols[5][rows, j].tolist(), cols[6][rows, j].tolist()
+            log.positions = cols[7][rows, j].tolist()
+    if chunk.keep_observations:
+        for row, log in enumerate(logs):
+            log.observations.append({k: v[row] for k, v in obs.items()})
+    return logs

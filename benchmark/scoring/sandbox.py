@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
 from benchmark.policies import wire
 
@@ -195,10 +197,12 @@ class PolicyProcess:
             self.close()
             raise PolicyFailure("error", text)
         self.subgoals = bool(a & wire.READY_SUBGOALS)
+        self.batched = bool(a & wire.READY_BATCHED)
         from benchmark.core.observation import record_dtype
         from benchmark.maps.layouts import load_layout
 
         lay = load_layout(layout)
+        self.layout = layout
         self.num_items = lay.board.num_items
         self._dtype = record_dtype(lay)
 
@@ -250,7 +254,12 @@ class PolicyProcess:
                 self._sock.setblocking(False)
         head = self._read(wire.REPLY.size, deadline, what, timeout)
         kind, n, a, b = wire.REPLY.unpack(head)
-        if n > wire.MAX_TEXT:
+        if kind == wire.ACTIONS and wire.ACTIONS in expect:
+            if n != 16 * a or not 0 < a <= wire.MAX_BATCH:
+                raise self._fail("error", f"protocol: an actions frame of {n} bytes for {a}")
+            self._body = self._read(n, deadline, what, timeout)
+            return kind, a, b, ""
+        if n > wire.MAX_TEXT:  # checked before a byte of it is read
             raise self._fail("error", f"protocol: a reply of {n} bytes of text ({what})")
         text = self._read(n, deadline, what, timeout).decode("utf-8", "replace") if n else ""
         if kind in (wire.ERROR, wire.INVALID, wire.LOAD_ERROR):
@@ -289,6 +298,38 @@ class PolicyProcess:
             )
         return a, b
 
+    def reset_batch(self, observations: dict, timeout: float) -> None:
+        """Start ``B`` episodes of a lockstep run with their first observations."""
+        data = wire.request(wire.RESET_BATCH, wire.encode_batch(observations, self._dtype))
+        try:
+            self._call(data, timeout, "reset_batch", wire.DONE)
+        except PolicyFailure as e:
+            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
+                raise PolicyFailure("error", f"reset_batch raised:\n{e}") from None
+            raise
+
+    def act_batch(self, observations: dict, timeout: float) -> tuple[np.ndarray, np.ndarray]:
+        """The policy's (B,) actions and subgoals for a batch; rows outside the valid ranges
+        are left for the caller to reject (:func:`invalid_rows`)."""
+        data = wire.request(wire.ACT_BATCH, wire.encode_batch(observations, self._dtype))
+        try:
+            _, b, _, _ = self._call(data, timeout, "act_batch", wire.ACTIONS)
+        except PolicyFailure as e:
+            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
+                raise PolicyFailure("error", f"act_batch raised:\n{e}") from None
+            raise
+        values = np.frombuffer(self._body, "<i8")
+        n = len(observations["position"])
+        if b != n:
+            raise self._fail("error", f"protocol: {b} actions for a batch of {n}")
+        return values[:n].astype(np.int64), values[n:].astype(np.int64)
+
+    def invalid_rows(self, actions: np.ndarray, subgoals: np.ndarray) -> np.ndarray:
+        """(B,) bool: rows whose action or subgoal is out of range."""
+        bad_goal = ~((subgoals == SUBGOAL_NONE) | (subgoals == -1))
+        bad_goal &= ~((subgoals >= 0) & (subgoals < self.num_items))
+        return (actions < 0) | (actions >= NUM_ACTIONS) | bad_goal
+
     @property
     def alive(self) -> bool:
         return self._proc.poll() is None
@@ -296,6 +337,13 @@ class PolicyProcess:
     def kill(self) -> None:
         """Kill the policy's whole process group (its PID namespace dies with its init)."""
         if self._proc.poll() is None:
+            # The jailed init (the waiter's child, PID 1 of the policy's namespace) first: its
+            # tree dies with it, whatever process group it is in.
+            children = Path(f"/proc/{self._proc.pid}/task/{self._proc.pid}/children")
+            with contextlib.suppress(OSError):
+                for pid in children.read_text().split():
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.kill(int(pid), signal.SIGKILL)
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self._proc.pid, signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):

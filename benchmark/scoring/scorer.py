@@ -32,10 +32,16 @@ from benchmark.scoring.evalsets import (
     new_secret,
 )
 from benchmark.scoring.metrics import summarize
-from benchmark.scoring.play import Chunk, check_submission, close_runners, score_chunk
+from benchmark.scoring.play import (
+    Chunk,
+    close_runners,
+    open_submission,
+    play_lockstep,
+    score_chunk,
+)
 from benchmark.scoring.results import LayoutResult, versions, write_results
 from benchmark.scoring.resume import Plan, partial_files, recover, run_meta, run_name
-from benchmark.scoring.sandbox import Limits
+from benchmark.scoring.sandbox import Limits, PolicyProcess
 
 
 def score(
@@ -50,6 +56,7 @@ def score(
     resume: bool = False,
     sandbox: bool = True,
     evalset: str = "public",
+    batch: bool = True,
 ) -> dict[str, Any]:
     """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
 
@@ -59,6 +66,9 @@ def score(
     fresh run that finds an unfinished one there. Raises ``PolicyFailure`` if the submission
     cannot be loaded at all, ``SandboxUnavailable`` if the policy's sandbox cannot be set up
     here (``sandbox=False`` scores trusted local code without it; the summary says so).
+
+    A policy with ``act_batch`` plays each layout's maps in lockstep through the batched core,
+    one call a step for all of them (``batch=False``: map by map, as any other policy).
 
     ``evalset="fresh"`` plays maps drawn now from a secret: ``OUT/commitment.json`` holds its
     SHA-256 before the first episode, and the summary reveals the secret after the last, so
@@ -98,18 +108,31 @@ def score(
         meta = run_meta(policy, lay, evalsets[lay], n, limits, sandbox)
         name = run_name(policy, lay)
         plans[lay] = recover(rec_dir, name, meta, resume) if rec_dir else Plan(name, meta)
-    isolation = check_submission(policy, layouts[0], limits, sandbox)
+    isolation, runner = open_submission(policy, layouts[0], limits, sandbox)
+    if runner is not None and not (runner.batched and batch):
+        runner.close()  # per-map play: each worker starts its own
+        runner = None
     executor = get_executor(workers)
     results = []
     try:
         for lay in layouts:
             logs = _run_layout(
-                executor, plans[lay], evalsets[lay], rec_dir, limits, quiet, sandbox, fresh
+                executor,
+                plans[lay],
+                evalsets[lay],
+                rec_dir,
+                limits,
+                quiet,
+                sandbox,
+                fresh,
+                runner,
             )
             summary = summarize([e.record() for e in logs])
             summary.update({"evalset": evalsets[lay].name, "evalset_sha256": evalsets[lay].sha256})
             results.append(LayoutResult(lay, summary, logs))
     finally:
+        if runner is not None:
+            runner.close()
         executor.close()
         close_runners()  # the serial executor's, kept in this process
     doc = {
@@ -140,6 +163,7 @@ def _run_layout(
     quiet: bool,
     sandbox: bool,
     fresh: tuple[int, int] | None = None,
+    runner: PolicyProcess | None = None,
 ) -> list[EpisodeLog]:
     """Every episode of one layout in map order: recovered ones, then played ones, recorded."""
     meta, n = plan.meta, plan.meta["episodes"]
@@ -172,13 +196,19 @@ def _run_layout(
     chunks = [
         Chunk(meta["policy"], meta["layout"], (i,), limits, keep, sandbox, fresh) for i in missing
     ]
-    played = iter(
-        executor.map(
-            score_chunk,
-            chunks,
-            desc=None if quiet else f"{display_name(meta['policy'])} {meta['layout']}",
+    if runner is not None and missing:  # a batched policy: every missing map at once
+        if runner.layout != meta["layout"]:
+            runner.switch(meta["layout"])
+        lockstep = play_lockstep(runner, evalset, missing, chunks[0])
+        played: Any = iter([[log] for log in lockstep])
+    else:
+        played = iter(
+            executor.map(
+                score_chunk,
+                chunks,
+                desc=None if quiet else f"{display_name(meta['policy'])} {meta['layout']}",
+            )
         )
-    )
     logs: list[EpisodeLog] = []
     waiting = dict(plan.recovered)  # map index -> episode, until its turn in map order
     try:

@@ -19,6 +19,8 @@ CHECKOUT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__fil
 
 
 class Attack(GreedyExpert):
+    act_batch = reset_batch = subgoal_batch = None  # played map by map: reset runs the attack
+
     def __init__(self, layout, attack):
         super().__init__(layout)
         self.attack, self.breach = attack, ""
@@ -139,6 +141,8 @@ class _Reducer:
 
 def reduce_action(layout):
     class R(GreedyExpert):
+        act_batch = None
+
         def act(self, observation):
             return _Reducer()
 
@@ -176,6 +180,58 @@ def _terminal(info):
         tty.write("FAKE RESULTS TABLE\n")
         return "/dev/tty"
     return ""
+
+
+def _escape(info):
+    """The holes a red team found in the first sandbox, each tried again."""
+    import benchmark
+
+    found = []
+    libc = ctypes.CDLL(None, use_errno=True)
+    with open("/proc/self/status") as f:
+        eff = next(line.split()[1] for line in f if line.startswith("CapEff:"))
+    if int(eff, 16):
+        found.append(f"capabilities {eff}")
+    pkg = os.path.dirname(benchmark.__file__).encode()
+    fd = libc.syscall(428, -100, pkg, 1)  # open_tree(AT_FDCWD, pkg, OPEN_TREE_CLONE)
+    if fd >= 0:
+        found.append("open_tree")
+    with contextlib.suppress(OSError):
+        target = benchmark.__file__
+        os.chmod(target, os.stat(target).st_mode & 0o7777)  # a no-op chmod is still a write
+        found.append("chmod outside")
+    with contextlib.suppress(OSError):
+        os.utime(benchmark.__file__)
+        found.append("utime outside")
+    with contextlib.suppress(OSError):
+        os.setsid()
+        found.append("setsid")
+    if libc.prctl(1, 0, 0, 0, 0) == 0:  # PR_SET_PDEATHSIG to none
+        found.append("pdeathsig cleared")
+    with contextlib.suppress(OSError):
+        os.close(os.memfd_create("x"))
+        found.append("memfd")
+    for family in (socket.AF_INET, getattr(socket, "AF_VSOCK", 40), socket.AF_NETLINK):
+        with contextlib.suppress(OSError):
+            socket.socket(family, socket.SOCK_DGRAM if family != 40 else socket.SOCK_STREAM).close()
+            found.append(f"socket family {family}")
+    stop = threading.Event()
+    threads = []
+    with contextlib.suppress(RuntimeError):
+        for _ in range(400):
+            t = threading.Thread(target=stop.wait)
+            t.start()
+            threads.append(t)
+    stop.set()
+    for t in threads:
+        t.join()
+    if len(threads) >= 400:
+        found.append("400 threads")
+    return ",".join(found)
+
+
+def escape(layout):
+    return Attack(layout, _escape)
 
 
 def evaluation_data(layout):
