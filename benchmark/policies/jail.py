@@ -212,7 +212,7 @@ def _mounts(libc: ctypes.CDLL, spec: JailSpec) -> None:
     for path, fd in kept:
         os.makedirs(path, exist_ok=True)
         _mount(libc, f"/proc/self/fd/{fd}", path, None, MS_BIND | MS_REC, "")
-        _mount(libc, "none", path, None, MS_BIND | MS_REMOUNT | MS_RDONLY | MS_REC, "")
+        _mount(libc, "none", path, None, MS_BIND | MS_REMOUNT | MS_RDONLY | MS_NOSUID | MS_REC, "")
         os.close(fd)
     if os.path.isdir("/dev/shm"):
         _mount(libc, "tmpfs", "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV | MS_NOEXEC, tmp)

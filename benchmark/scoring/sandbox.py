@@ -121,12 +121,14 @@ def jail_paths(spec: str) -> dict[str, list[str]]:
         read.append(str(baselines.resolve()))
     folders, _ = submission_paths(spec)
     read += folders
-    keep = [f for f in folders if f.startswith(("/tmp/", "/dev/shm/"))]
     # The scorer's side of the package and its data: empty inside the sandbox.
     hide = [
         str(pkg / d) for d in ("scoring", "data", "recording", "datasets", "leaderboard", "cli")
     ]
     read = [p for p in dict.fromkeys(read) if os.path.exists(p)]
+    # What lives under /tmp (a checkout, a venv, a submission there) stays visible through the
+    # sandbox's private /tmp: bound read-only at the same path.
+    keep = [p for p in read if os.path.isdir(p) and p.startswith("/tmp/")]
     return {"read": read, "hide": hide, "keep": keep}
 
 
