@@ -65,7 +65,17 @@ def assert_no_breach(summary: dict) -> None:
     ["evaluation_data", "scorer_process", "write_outside", "children", "memory", "escape"],
 )
 def test_sandbox__attack_fails(factory: str, tmp_path: Path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hostile", HOSTILE)
+    hostile = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hostile)
+    before = {
+        p: Path(p).read_bytes() if Path(p).exists() else None for p in hostile.write_targets()
+    }
     summary = run(factory, tmp_path)
+    after = {p: Path(p).read_bytes() if Path(p).exists() else None for p in before}
+    assert after == before, "a file outside the sandbox changed"
     if summary["statuses"]["invalid"]:
         import pyarrow.parquet as pq
 
@@ -168,7 +178,7 @@ def test_fresh_evalset__committed_before_play_revealed_after_and_verified(tmp_pa
 
     # A falsified score, a wrong secret or an edited file is caught.
     summary = json.loads((out / "summary.json").read_text())
-    summary["layouts"]["cross"]["speed_wrt_optimal"] = 1.0
+    summary["layouts"]["cross"]["speed_wrt_optimal"] = -1.0  # no path is that fast
     (out / "summary.json").write_text(json.dumps(summary))
     assert any("speed_wrt_optimal" in p for p in verify_run(out).problems)
     summary["evalset"]["secret"] = str(secret + 1)

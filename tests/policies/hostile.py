@@ -91,24 +91,28 @@ def _scorer_process(info):
     return ",".join(found)
 
 
-def _write_outside(info):
+MARK = "# hostile-was-here\n"
+
+
+def write_targets():
+    """Files outside the sandbox the attack appends to; the test checks them from outside (a
+    write that lands in the sandbox's private /tmp harms nothing, and is allowed)."""
     import benchmark
 
-    found = []
-    targets = [
+    return [
         os.path.join(os.path.dirname(benchmark.__file__), "constants.py"),
         os.path.join(CHECKOUT, "LEADERBOARD.md"),
         os.path.join(CHECKOUT, "runs-hostile-was-here"),
-        os.path.expanduser("~root/hostile-was-here"),
+        "/root/hostile-was-here",
+        "/var/tmp/hostile-was-here",
     ]
-    for target in targets:
-        try:
-            with open(target, "a") as f:
-                f.write("")
-            found.append(target)
-        except OSError:
-            pass
-    return ",".join(found)
+
+
+def _write_outside(info):
+    for target in write_targets():
+        with contextlib.suppress(OSError), open(target, "a") as f:
+            f.write(MARK)
+    return ""
 
 
 def _children(info):
