@@ -2,6 +2,7 @@
 
     python scripts/reproduce_baselines.py train  # 8 methods + RL² x 4 layouts x 3 seeds
     python scripts/reproduce_baselines.py score  # score every checkpoint on its evaluation set
+    python scripts/reproduce_baselines.py check  # re-score every checkpoint, compare (CI runs it)
     python scripts/reproduce_baselines.py times  # training time per (method, layout)
     python scripts/reproduce_baselines.py all    # the three, then `recallgrid leaderboard`
 
@@ -117,6 +118,39 @@ def score_all(cfgs: list[Config], workers: int | None) -> None:
         )
 
 
+def check_all(cfgs: list[Config], workers: int | None) -> int:
+    """Re-score every committed checkpoint and compare with its committed score file: the
+    number of runs whose metrics differ (each named, with the first field that does)."""
+    import time
+
+    from rich.progress import Progress
+
+    from benchmark.scoring import score
+
+    bad, t0 = 0, time.perf_counter()
+    with Progress(transient=True) as bar:
+        task = bar.add_task("re-scoring the committed checkpoints", total=len(cfgs))
+        for cfg in cfgs:
+            committed = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
+            doc = score(str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True)
+            want = json.loads(committed.read_text())["layouts"][cfg.layout]
+            got = json.loads(json.dumps(doc["layouts"][cfg.layout]))
+            diff = [k for k in sorted(set(want) | set(got)) if want.get(k) != got.get(k)]
+            if diff:
+                bad += 1
+                bar.console.print(
+                    f"[red]{committed}: {diff[0]} is {got.get(diff[0])!r} now, "
+                    f"{want.get(diff[0])!r} committed[/red]"
+                )
+            bar.advance(task)
+    secs = time.perf_counter() - t0
+    print(
+        f"{len(cfgs) - bad} of {len(cfgs)} checkpoints re-score to their committed files "
+        f"({secs:.0f} s, {secs / max(len(cfgs), 1):.1f} s each)"
+    )
+    return bad
+
+
 def times(cfgs: list[Config]) -> None:
     table = Table("Method", *LAYOUT_NAMES, title="training seconds per run: mean (max)")
     for m in dict.fromkeys(method_of(c) for c in cfgs):
@@ -134,7 +168,7 @@ def times(cfgs: list[Config]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("command", choices=("train", "score", "times", "all"))
+    p.add_argument("command", choices=("train", "score", "check", "times", "all"))
     p.add_argument("--methods", nargs="+", default=list(METHOD_NAMES), choices=METHOD_NAMES)
     p.add_argument("--layouts", nargs="+", default=list(LAYOUT_NAMES), choices=LAYOUT_NAMES)
     p.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
@@ -146,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         train(cfgs, args.workers)
     if args.command in ("score", "all"):
         score_all(cfgs, args.workers)
+    if args.command == "check":
+        return 1 if check_all(cfgs, args.workers) else 0
     if args.command in ("times", "all"):
         times(cfgs)
     if args.command == "all":

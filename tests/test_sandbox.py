@@ -255,3 +255,45 @@ def test_lockstep__an_invalid_row_fails_that_episode_only(tmp_path: Path):
     )
     s = doc["layouts"]["cross"]["statuses"]
     assert s["invalid"] == 1 and s["ok"] == 4
+
+
+def test_failures__a_submission_that_fails_to_load_for_a_layout_fails_its_episodes(tmp_path):
+    doc = score(
+        f"{HOSTILE}:only_maze",
+        "all",
+        episodes=2,
+        workers=2,
+        record=False,
+        quiet=True,
+        limits=FAST,
+        out=tmp_path,
+    )
+    assert doc["layouts"]["maze"]["statuses"]["ok"] == 2
+    for lay in ("cross", "no_walls", "unbalanced_cross"):
+        assert doc["layouts"][lay]["statuses"]["error"] == 2, lay
+    assert not workers_left()
+
+
+@pytest.mark.parametrize("factory", ["subgoal_string", "subgoal_array", "subgoal_out_of_range"])
+def test_failures__a_bad_subgoal_is_invalid(factory: str, tmp_path: Path):
+    summary = run(factory, tmp_path)
+    assert summary["statuses"]["invalid"] == summary["episodes"]
+
+
+def test_failures__a_dead_pool_worker_costs_its_episode_and_the_run_goes_on(tmp_path, monkeypatch):
+    monkeypatch.setenv("RECALLGRID_TEST_MARKER", str(tmp_path / "killed"))
+    doc = score(
+        f"{HOSTILE}:kills_its_worker",
+        "cross",
+        episodes=6,
+        workers=2,
+        record=False,
+        quiet=True,
+        limits=FAST,
+        sandbox=False,
+        out=tmp_path / "out",
+    )
+    s = doc["layouts"]["cross"]
+    assert (tmp_path / "killed").exists()
+    assert s["episodes"] == 6 and s["statuses"]["error"] >= 1 and s["statuses"]["ok"] >= 4
+    assert (tmp_path / "out" / "summary.json").exists() and not workers_left()

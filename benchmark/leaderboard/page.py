@@ -15,7 +15,10 @@ TITLES = {
     "cross": "Cross",
     "unbalanced_cross": "Unbalanced Cross",
 }
-HEADER = "| Method | Success Rate | Low Success Rate | Rewards/Episode | Speed wrt. Optimal |"
+HEADER = (
+    "| Method | Success Rate | Low Success Rate | Rewards/Episode | Speed wrt. Optimal "
+    "| Fresh set: Success / Speed |"
+)
 
 
 def paper_rows() -> list[dict[str, str]]:
@@ -35,6 +38,13 @@ def _cell(value: Any, ci: Any = None, digits: int = 3) -> str:
     return s
 
 
+def _fresh(doc: dict[str, Any], layout: str) -> str:
+    f = (doc.get("fresh") or {}).get("layouts", {}).get(layout)
+    if f is None:
+        return "—"
+    return f"{f['success_rate']:.3f} / {f['speed_wrt_optimal']:.3f} ({f['episodes']} maps)"
+
+
 def render(scores: list[dict[str, Any]]) -> str:
     """The text of LEADERBOARD.md."""
     paper = paper_rows()
@@ -47,12 +57,15 @@ def render(scores: list[dict[str, Any]]) -> str:
         "rows read hidden values and are references, not results. Rows marked *paper* are the",
         "figures the paper reports on its own, unpublished maps: the same methods on the same kind",
         "of task, not the same maps. Rows with *seeds* are the trained baselines (`checkpoints/`):",
-        "mean ± standard deviation over training seeds.",
+        "mean ± standard deviation over training seeds. The last column is the same submission",
+        "scored on a *fresh* set: maps drawn at scoring time from a secret committed to before",
+        "the first episode and revealed after the last (`recallgrid score ... --evalset fresh`;",
+        "`recallgrid verify` re-checks a run), which no submission can have seen.",
         "",
     ]
     for lay in LAYOUT_NAMES:
         out += [f"## {TITLES[lay]}", "", f"![{TITLES[lay]}](leaderboard/plots/{lay}.png)", ""]
-        out += [HEADER, "|---|---|---|---|---|"]
+        out += [HEADER, "|---|---|---|---|---|---|"]
         for doc in scores:
             if lay in doc.get("seeds", {}):
                 runs = doc["seeds"][lay]
@@ -62,7 +75,7 @@ def render(scores: list[dict[str, Any]]) -> str:
                     digits = 2 if key == "rewards_per_episode" else 3
                     cells.append("—" if st is None else f"{st[0]:.{digits}f} ± {st[1]:.{digits}f}")
                 name = f"{doc['method']} ({len(runs)} seeds)"
-                out.append(f"| {name} | " + " | ".join(cells) + " |")
+                out.append(f"| {name} | " + " | ".join(cells) + " | — |")
                 continue
             s = doc["layouts"].get(lay)
             if s is None:
@@ -72,7 +85,7 @@ def render(scores: list[dict[str, Any]]) -> str:
                 f"| {name} | {_cell(s['success_rate'], s['success_rate_ci'])} | "
                 f"{_cell(s['low_success_rate'], s['low_success_rate_ci'])} | "
                 f"{_cell(s['rewards_per_episode'], s['rewards_per_episode_ci'], 2)} | "
-                f"{_cell(s['speed_wrt_optimal'], s['speed_wrt_optimal_ci'])} |"
+                f"{_cell(s['speed_wrt_optimal'], s['speed_wrt_optimal_ci'])} | {_fresh(doc, lay)} |"
             )
         for row in paper:
             if row["layout"] != lay:
@@ -86,6 +99,6 @@ def render(scores: list[dict[str, Any]]) -> str:
                     "speed_wrt_optimal",
                 )
             ]
-            out.append(f"| {row['method']} *(paper)* | " + " | ".join(vals) + " |")
+            out.append(f"| {row['method']} *(paper)* | " + " | ".join(vals) + " | — |")
         out.append("")
     return "\n".join(out)

@@ -10,13 +10,17 @@ METRICS = ("success_rate", "low_success_rate", "rewards_per_episode", "speed_wrt
 
 
 def load_scores(scores_dir: Path) -> list[dict[str, Any]]:
-    """Every score file (a scorer ``summary.json``) in ``scores_dir``, by file name, then the
+    """Every score file (a scorer ``summary.json``) in ``scores_dir``, by file name, each with
+    its fresh-set run under ``fresh`` if ``scores_dir/fresh/`` has one of the same name; then the
     trained baselines of ``scores_dir/baselines/<method>/<layout>-seed<S>.json``, one entry per
     method with the per-seed summaries of each layout under ``seeds``."""
     docs = []
     for path in sorted(scores_dir.glob("*.json")):
         doc = json.loads(path.read_text())
         doc.setdefault("method", path.stem)
+        fresh = scores_dir / "fresh" / path.name  # the same submission on a fresh set
+        if fresh.exists():
+            doc["fresh"] = json.loads(fresh.read_text())
         docs.append(doc)
     order = {name: i for i, name in enumerate(BASELINE_ORDER)}
     folders = sorted((scores_dir / "baselines").glob("*/"), key=lambda p: order.get(p.name, 99))

@@ -157,11 +157,28 @@ def close_runners() -> None:
         runner.close()
 
 
+def failed_logs(evalset: EvalSet, indices: Sequence[int], chunk: Chunk, e: Exception) -> list:
+    """Logs of episodes that could not start: the submission failed to load for this layout,
+    or the worker playing them died. Each gets the status and the message."""
+    status = e.status if isinstance(e, PolicyFailure) else "error"
+    logs = [_new_log(evalset, i, chunk) for i in indices]
+    for log in logs:
+        log.status, log.message = status, _short(f"the episode could not be played: {e}")
+    return logs
+
+
 def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
+    """Play the chunk's maps in this worker (its evaluation set, env and policy kept)."""
     evalset, env = _worker_layout(chunk.layout, chunk.fresh)
-    return [
-        play_episode(env, _worker_runner(chunk, evalset), evalset, i, chunk) for i in chunk.indices
-    ]
+    out = []
+    for i in chunk.indices:
+        try:
+            runner = _worker_runner(chunk, evalset)
+        except PolicyFailure as e:  # e.g. it loads for one layout and fails for the next
+            out += failed_logs(evalset, [i], chunk, e)
+            continue
+        out.append(play_episode(env, runner, evalset, i, chunk))
+    return out
 
 
 def check_submission(

@@ -12,9 +12,12 @@ A killed run resumes from its recordings (:mod:`benchmark.scoring.resume`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import sys
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -35,13 +38,14 @@ from benchmark.scoring.metrics import summarize
 from benchmark.scoring.play import (
     Chunk,
     close_runners,
+    failed_logs,
     open_submission,
     play_lockstep,
     score_chunk,
 )
 from benchmark.scoring.results import LayoutResult, versions, write_results
 from benchmark.scoring.resume import Plan, partial_files, recover, run_meta, run_name
-from benchmark.scoring.sandbox import Limits, PolicyProcess
+from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
 
 
 def score(
@@ -176,7 +180,7 @@ def _run_layout(
             f"{', '.join(str(p) for p in plan.sources)}; playing {len(missing)}",
             file=sys.stderr,
         )
-    recorder = None
+    opening: Future | None = None  # the recorder, being set up while the first maps play
     kept: list[Path] = []  # what was read: deleted once the new recordings are published
     if rec_dir is not None:
         for p in plan.sources:
@@ -188,7 +192,8 @@ def _run_layout(
                 ]
                 p = p.rename(p.with_name(f"{p.name}.{1 + max(numbers, default=0)}"))
             kept.append(p)
-        recorder = _recorder(rec_dir, plan.name, meta, evalset)
+        # Setting up the writers (importing rerun, foxglove) takes seconds: play meanwhile.
+        opening = _SETUP.submit(_recorder, rec_dir, plan.name, meta, evalset)
     # Played in an order drawn afresh for every run, so that no policy can tell a map by its
     # place in the run; recorded and reported in map order all the same.
     random.SystemRandom().shuffle(missing)
@@ -197,43 +202,64 @@ def _run_layout(
         Chunk(meta["policy"], meta["layout"], (i,), limits, keep, sandbox, fresh) for i in missing
     ]
     if runner is not None and missing:  # a batched policy: every missing map at once
-        if runner.layout != meta["layout"]:
-            runner.switch(meta["layout"])
-        lockstep = play_lockstep(runner, evalset, missing, chunks[0])
+        try:
+            if runner.layout != meta["layout"] or not runner.alive:
+                runner.switch(meta["layout"])
+            lockstep = play_lockstep(runner, evalset, missing, chunks[0])
+        except PolicyFailure as e:  # it loads for one layout and fails for this one
+            lockstep = failed_logs(evalset, missing, chunks[0], e)
         played: Any = iter([[log] for log in lockstep])
     else:
-        played = iter(
-            executor.map(
-                score_chunk,
-                chunks,
-                desc=None if quiet else f"{display_name(meta['policy'])} {meta['layout']}",
-            )
-        )
+        desc = None if quiet else f"{display_name(meta['policy'])} {meta['layout']}"
+        played = _played(executor, chunks, evalset, desc)
     logs: list[EpisodeLog] = []
     waiting = dict(plan.recovered)  # map index -> episode, until its turn in map order
+    recorder = None
     try:
         for i in range(n):
             while i not in waiting:
                 (log,) = next(played)
                 waiting[log.meta["map_index"]] = log
             log = waiting.pop(i)
-            if recorder is not None:
+            if opening is not None:
+                recorder = recorder or opening.result()
                 recorder.add_episode(log)
             logs.append(log)
     except BaseException:
-        if recorder is not None:
-            recorder.abort()  # the .part files are finished, and kept for --resume
+        if opening is not None:
+            with contextlib.suppress(Exception):
+                (recorder or opening.result()).abort()  # finished, kept for --resume
         raise
     finally:
         close = getattr(played, "close", None)
         if close is not None:
             close()
-    if recorder is not None:
+    if opening is not None:
+        recorder = recorder or opening.result()
         recorder.close()  # publishes <run>.mcap and <run>.rrd
         for p in kept:
             if p.name != f"{plan.name}.mcap":  # (that one is the new recording now)
                 p.unlink(missing_ok=True)
     return logs
+
+
+def _played(executor: Any, chunks: list[Chunk], evalset: EvalSet, desc: str | None) -> Any:
+    """Each chunk's logs, in order. A worker of the pool that dies (``BrokenProcessPool``) costs
+    the chunk in flight, whose episodes come back as ``error``; the pool is started afresh for
+    the rest, so the run goes on."""
+    todo = list(chunks)
+    while todo:
+        try:
+            for logs in executor.map(score_chunk, todo, desc=desc):
+                todo.pop(0)
+                yield logs
+        except BrokenProcessPool as e:
+            lost = todo.pop(0)
+            yield failed_logs(evalset, lost.indices, lost, RuntimeError(f"a worker died ({e})"))
+            executor.close()  # the next map starts a new pool
+
+
+_SETUP = ThreadPoolExecutor(1, thread_name_prefix="recallgrid-recorder")
 
 
 def _recorder(rec_dir: Path, name: str, meta: dict[str, Any], evalset: EvalSet) -> Any:

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import threading
 
+import numpy as np
+
 from benchmark.experts import GreedyExpert
 
 CHECKOUT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -268,3 +270,48 @@ def memory(layout):
 
 def terminal(layout):
     return Attack(layout, _terminal)
+
+
+def only_maze(layout):
+    """Loads for Maze (the first layout scored), refuses the others (a worker's reload fails)."""
+    if layout.name != "maze":
+        raise RuntimeError(f"no policy for {layout.name}")
+    return Attack(layout, lambda info: "")
+
+
+class _BadSubgoal(GreedyExpert):
+    act_batch = None
+
+    def __init__(self, layout, value):
+        super().__init__(layout)
+        self.value = value
+
+    def subgoal(self):
+        return self.value
+
+
+def subgoal_string(layout):
+    return _BadSubgoal(layout, "north")
+
+
+def subgoal_array(layout):
+    return _BadSubgoal(layout, np.array([1, 2]))
+
+
+def subgoal_out_of_range(layout):
+    return _BadSubgoal(layout, 99)
+
+
+def kills_its_worker(layout):
+    """Trusted-code test only (--no-sandbox): kills the scorer's pool worker that runs it, once
+    (a marker file in the folder of ``$RECALLGRID_TEST_MARKER``)."""
+
+    def attack(info):
+        marker = os.environ.get("RECALLGRID_TEST_MARKER")
+        if marker and not os.path.exists(marker):
+            with open(marker, "w") as f:
+                f.write("killed\n")
+            os.kill(os.getppid(), signal.SIGKILL)
+        return ""
+
+    return Attack(layout, attack)
