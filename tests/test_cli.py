@@ -104,6 +104,8 @@ BAD_INPUT = [
     (["score"], ["policy"]),
     (["score", "greedy", "--evalset", "fersh"], ["--evalset", "did you mean 'fresh'"]),
     (["verify"], ["out"]),
+    (["score", "greedy", "--policy-arg", "nokey"], ["--policy-arg", "key=value"]),
+    (["score", "greedy", "--name", "../x"], ["--name"]),
     (["verify", "/no/such/run"], ["/no/such/run"]),
     (["verify", "/"], ["summary.json"]),
     (["score", "greedy", "--layout", "maz"], ["--layout", "did you mean 'maze'"]),

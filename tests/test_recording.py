@@ -21,18 +21,33 @@ from benchmark.envs.render import AGENT_RGB, TYPE_COLORS
 from benchmark.experts import GreedyExpert
 from benchmark.maps.generator import generate_map
 from benchmark.maps.layouts import load_layout
-from benchmark.recording import RunRecorder, board_frames, decoder_factories, events, read_mcap
+from benchmark.recording import (
+    EPOCH_NS,
+    STATS_FIELDS,
+    STEP_NS,
+    RunRecorder,
+    board_frames,
+    decoder_factories,
+    events,
+    foxglove_layout,
+    iter_board_frames,
+    read_mcap,
+)
 from benchmark.recording.episode import EpisodeLog
-from benchmark.recording.inspect import draw_png, replay
+from benchmark.recording.inspect import draw_png, has_display, replay
 from benchmark.recording.schema import (
     TOPIC_GRID,
     TOPIC_LOG,
+    TOPIC_STATS,
     TOPIC_STEP,
     agent_cells,
     array_json,
     event_text,
     items_present,
+    known_from,
     observations_json,
+    text_mask,
+    value_label,
 )
 from benchmark.scoring import rescore
 from benchmark.scoring.metrics import summarize
@@ -174,6 +189,7 @@ def test_rerun_cli__verifies_rrd_and_checks_mcap(run, tmp_path):
         [RERUN, "rrd", "print", "-v", str(out)], capture_output=True, text=True
     ).stdout
     assert "Image" in printed and "TextLog" in printed
+    assert "recallgrid.StepStats:message" in printed  # typed (a struct of numbers), not raw bytes
 
 
 def test_read_mcap__truncated_file_gives_a_prefix(run, episodes, tmp_path):
@@ -252,6 +268,91 @@ def test_view__runs_rerun_on_the_rrd(run, monkeypatch):
     monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
     assert cli_main("view", [str(run / "run.mcap")]) == 0
     assert calls and calls[0][-1].endswith("run.rrd")
+
+
+@pytest.mark.parametrize("flags", [[], ["--web"], ["--native"], ["--web", "--web-port", "0"]])
+def test_view__binds_localhost_only(run, monkeypatch, flags):
+    calls = []
+    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+    assert cli_main("view", [str(run / "run.rrd"), *flags]) == 0
+    (argv,) = calls
+    assert argv[argv.index("--bind") + 1] == "127.0.0.1" and "0.0.0.0" not in argv
+    assert ("--serve-web" in argv) == ("--web" in flags or (not flags and not has_display()))
+    if "--web-port" in flags:
+        assert argv[argv.index("--web-viewer-port") + 1] == "0"
+
+
+def mcap_messages(path):
+    """(topic, log_time, publish_time, decoded message) of every message, in file order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=decoder_factories())
+        return [
+            (ch.topic, m.log_time, m.publish_time, msg)
+            for _, ch, m, msg in reader.iter_decoded_messages(log_time_order=False)
+        ]
+
+
+def test_mcap__real_log_times_episode_after_episode(run, episodes, tmp_path):
+    msgs = mcap_messages(run / "run.mcap")
+    assert all(t >= EPOCH_NS and p == t for _, t, p, _ in msgs)
+    spans: dict[int, list[int]] = {}
+    for topic, t, _, msg in msgs:
+        if topic in (TOPIC_GRID, TOPIC_LOG):  # foxglove protobuf: the stamp is the log time
+            assert msg.timestamp.seconds * 10**9 + msg.timestamp.nanos == t
+        k = (
+            msg.episode
+            if topic == TOPIC_STATS
+            else msg.get("episode")
+            if isinstance(msg, dict)
+            else None
+        )
+        if k is not None:
+            spans.setdefault(k, []).append(t)
+    starts = [min(spans[k]) for k in range(len(episodes))]
+    ends = [max(spans[k]) for k in range(len(episodes))]
+    assert starts[0] == EPOCH_NS
+    assert all(e < s for e, s in zip(ends, starts[1:], strict=False))  # no episode overlaps
+    for k, ep in enumerate(episodes):
+        assert ends[k] - starts[k] == len(ep.actions) * STEP_NS
+    # deterministic: the same episodes give the same bytes
+    with RunRecorder(tmp_path, "run", RUN_META, layout=LAYOUT, rrd=False) as rec:
+        for ep in episodes:
+            rec.add_episode(ep)
+    assert (tmp_path / "run.mcap").read_bytes() == (run / "run.mcap").read_bytes()
+
+
+def test_mcap__stats_are_protobuf_numbers(run, episodes):
+    stats = [m for topic, _, _, m in mcap_messages(run / "run.mcap") if topic == TOPIC_STATS]
+    assert len(stats) == sum(len(e.actions) + 1 for e in episodes)
+    by_episode: dict[int, list] = {}
+    for m in stats:
+        by_episode.setdefault(m.episode, []).append(m)
+    for k, ep in enumerate(episodes):
+        rows = by_episode[k]
+        assert [m.step for m in rows] == list(range(len(ep.actions) + 1))
+        assert [m.inventory for m in rows[1:]] == ep.inventory and rows[0].inventory == 0
+        assert [m.reward for m in rows[1:]] == ep.rewards
+        assert rows[-1].recalls == ep.record()["recalls"] == ep.actions.count(4)
+        assert rows[-1].known_types == sum(ep.revealed)
+        assert getattr(rows[-1], "return") == pytest.approx(ep.record()["return"])
+        assert [m.position for m in rows] == agent_cells(ep).tolist()
+        assert [m.action for m in rows] == [-1, *ep.actions]
+
+
+def test_foxglove_layout__ships_and_names_our_topics(run):
+    path = foxglove_layout()
+    doc = json.loads(path.read_text())
+    assert path.parent.name == "recording" and doc["layout"]
+    topics = {topic for topic, *_ in mcap_messages(run / "run.mcap")}
+    text = json.dumps(doc["configById"])
+    named = {t for t in topics if t in text}
+    assert {TOPIC_GRID, TOPIC_LOG, TOPIC_STATS} <= named
+    for panel in doc["configById"].values():
+        for p in panel.get("paths", []):
+            topic, field = p["value"].split(".", 1)
+            assert topic == TOPIC_STATS and field in dict((f, 0) for f, *_ in STATS_FIELDS)
 
 
 def test_recorder__mcap_only(tmp_path, episodes):
@@ -372,6 +473,35 @@ def test_board_frames__show_the_items_and_the_agent(episodes, cell):
                 assert (square == TYPE_COLORS[ep.item_types[i]]).all(axis=-1).any()
     buffer = np.zeros((len(frames) + 3, *frames.shape[1:]), np.uint8)
     assert np.array_equal(board_frames(LAYOUT, ep, cell, buffer), frames)
+    incremental = np.stack([f.copy() for f in iter_board_frames(LAYOUT, ep, cell)])
+    assert np.array_equal(incremental, frames)
+
+
+def test_board_frames__write_known_values(episodes):
+    ep = next(e for e in episodes if any(e.revealed))
+    frames = board_frames(LAYOUT, ep)
+    assert frames.shape[1:] == (LAYOUT.board.rows * 16, LAYOUT.board.cols * 16, 3)
+    blank = board_frames(LAYOUT, ep, values=False)
+    known = known_from(ep, len(TYPE_COLORS))
+    present = items_present(ep)
+    cols = LAYOUT.board.cols
+    for i, (flat, t) in enumerate(zip(ep.item_cells, ep.item_types, strict=True)):
+        r, c = divmod(int(flat), cols)
+        for k in (0, known[t] - 1, known[t], len(frames) - 1):
+            if not 0 <= k < len(frames) or not present[k, i]:
+                continue
+            sq = frames[k, r * 16 : (r + 1) * 16, c * 16 : (c + 1) * 16]
+            text = (sq != blank[k, r * 16 : (r + 1) * 16, c * 16 : (c + 1) * 16]).any(axis=-1)
+            assert text.any() == (k >= known[t]), (i, k)
+            if k >= known[t]:  # the glyphs of the value, and nothing else
+                mask = text_mask(value_label(ep.hidden_values[t]))
+                assert text.sum() == mask.sum()
+
+
+def test_value_label__short_enough_for_a_cell():
+    assert value_label(3.14453125) == "3.1" and value_label(-0.04) == "0.0"
+    assert value_label(28.87) == "29" and value_label(-123.4) == "-123"
+    assert text_mask("-123").shape == (5, 15) and text_mask("3.1").shape == (5, 9)
 
 
 def test_recorder__abort_and_errors_keep_the_part_names(tmp_path, episodes):

@@ -22,17 +22,32 @@ HOSTILE = str(Path(__file__).parent / "policies" / "hostile.py")
 FAST = Limits(step_timeout=3.0, episode_timeout=20.0, load_timeout=60.0, memory_mb=1024)
 
 
+def _parent(pid: int) -> int:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
 def workers_left() -> list[str]:
-    """Command lines of policy processes still alive."""
-    left = []
+    """Command lines of this test process's policy processes still alive (started by it or by
+    its children; orphans re-parented to init count too, since none should exist)."""
+    me, left = os.getpid(), []
     for pid in os.listdir("/proc"):
-        if pid.isdigit():
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-            except OSError:
-                continue
-            if b"benchmark.policies.worker" in cmd:
-                left.append(cmd.decode(errors="replace"))
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"benchmark.policies.worker" not in cmd:
+            continue
+        p, ours = int(pid), False
+        while p > 1:
+            p = _parent(p)
+            ours = ours or p == me
+        if ours or _parent(int(pid)) == 1:
+            left.append(cmd.decode(errors="replace"))
     return left
 
 

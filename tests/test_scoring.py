@@ -350,7 +350,7 @@ def test_resume__a_published_run_missing_its_rrd_is_rewritten_without_playing(
     assert rrd_rows(rec / "greedy-cross.rrd") == rrd
     assert sorted(p.name for p in rec.iterdir()) == ["greedy-cross.mcap", "greedy-cross.rrd"]
     with pytest.raises(AssertionError, match="played"):  # and a fresh run does play
-        score("greedy", "cross", out=tmp_path, **kw)
+        score("greedy", "cross", out=tmp_path, force=True, **kw)
 
 
 def test_policy_process__switches_layout_without_a_new_process():

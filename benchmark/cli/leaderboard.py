@@ -1,37 +1,30 @@
-"""``recallgrid leaderboard``: LEADERBOARD.md and its plots from the score files."""
+"""``recallgrid leaderboard``: LEADERBOARD.md and its plots from the score files, each checked
+before anything is written."""
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from benchmark.cli.console import console
 from benchmark.cli.parsing import existing_dir, fail, new_file
 
 
-def _check_scores(scores: Path) -> str | None:
-    """What is wrong with the score files in ``scores`` (the first problem), or None."""
-    files = sorted(scores.glob("*.json")) + sorted(scores.glob("baselines/*/*.json"))
-    if not files:
-        return f"argument --scores: no score files (*.json) in {scores}"
-    for path in files:
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            return f"{path}: not a score file: {e}"
-        if not isinstance(doc, dict) or not isinstance(doc.get("layouts"), dict):
-            return f"{path}: not a score file: no 'layouts' object (expected a summary.json)"
-    return None
-
-
 def run(args: argparse.Namespace) -> int:
-    from benchmark.leaderboard import write_leaderboard
+    from benchmark.leaderboard import ScoreFileError, score_files, write_leaderboard
 
-    problem = _check_scores(args.scores)
-    if problem:
-        return fail("recallgrid leaderboard", problem)
-    path = write_leaderboard(args.scores, args.output, plots=not args.no_plots)
+    prog = "recallgrid leaderboard"
+    scores: Path = args.scores
+    if not score_files(scores):
+        return fail(
+            prog,
+            f"argument --scores: no score files (*.json, fresh/*.json, baselines/*/*.json) in "
+            f"{scores}; nothing to rank",
+        )
+    try:
+        path = write_leaderboard(scores, args.output, plots=not args.no_plots)
+    except ScoreFileError as e:
+        return fail(prog, f"{e} (see CONTRIBUTING.md)")
     console.print(f"wrote {path}")
     return 0
 
@@ -42,7 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--scores",
         type=existing_dir,
         default="leaderboard/scores",
-        help="folder of score files (summary.json copies; default: leaderboard/scores)",
+        help="folder of score files (summary.json copies; default: leaderboard/scores); every "
+        "one is checked first (full evaluation sets, current version, sandboxed)",
     )
     s.add_argument(
         "--output",

@@ -18,7 +18,15 @@ from benchmark.cli.parsing import (
     run_reporting,
 )
 from benchmark.recording import read_layout, read_mcap
-from benchmark.recording.inspect import draw_png, episode_table, mcap_path, replay, view
+from benchmark.recording.inspect import (
+    GRPC_PORT,
+    WEB_PORT,
+    draw_png,
+    episode_table,
+    mcap_path,
+    replay,
+    view,
+)
 from benchmark.recording.reader import read_header
 from benchmark.scoring.results import rescore
 
@@ -38,7 +46,7 @@ def _json_ready(x: Any) -> Any:
 def _parser(command: str) -> argparse.ArgumentParser:
     descriptions = {
         "inspect": "List the episodes of a recording; replay one in the terminal or draw it.",
-        "view": "Open a recording in the Rerun viewer.",
+        "view": "Open a recording in the Rerun viewer (servers bound to 127.0.0.1 only).",
         "rescore": "Recompute the metrics of a recording (JSON on stdout).",
     }
     parser = Parser(prog=f"recallgrid {command}", description=descriptions[command])
@@ -59,6 +67,31 @@ def _parser(command: str) -> argparse.ArgumentParser:
             help="seconds between frames, >= 0 (default: 0.1)",
         )
         parser.add_argument("--no-replay", action="store_true", help="with --png: only draw")
+    if command == "view":
+        mode = parser.add_mutually_exclusive_group()
+        mode.add_argument(
+            "--web",
+            action="store_const",
+            const=True,
+            dest="web",
+            help="serve Rerun's web viewer on 127.0.0.1 (no display needed; the default "
+            "where there is no display)",
+        )
+        mode.add_argument(
+            "--native", action="store_const", const=False, dest="web", help="open a window"
+        )
+        parser.add_argument(
+            "--web-port",
+            type=int_range(0, 65535),
+            default=WEB_PORT,
+            help=f"with --web: the web viewer's HTTP port (default: {WEB_PORT}; 0: any free)",
+        )
+        parser.add_argument(
+            "--grpc-port",
+            type=int_range(0, 65535),
+            default=GRPC_PORT,
+            help=f"the viewer's gRPC port (default: {GRPC_PORT}; 0: any free)",
+        )
     return parser
 
 
@@ -71,7 +104,7 @@ def _run(command: str, args: argparse.Namespace) -> int:
                 read_header(args.file)
             except ValueError as e:
                 return fail(prog, f"argument file: {e}")
-        return view(args.file)
+        return view(args.file, args.web, args.web_port, args.grpc_port)
     if not path.exists():
         return fail(prog, f"argument file: {args.file} has no .mcap beside it ({path})")
     try:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
+import re
+from typing import Any
 
 from benchmark.cli.console import console
 from benchmark.cli.parsing import fail, int_range, out_dir, positive_float
@@ -14,6 +17,27 @@ def episodes_arg(text: str) -> int:
     from benchmark.scoring import EVAL_MAPS  # the scorer is imported only when needed
 
     return int_range(1, EVAL_MAPS)(text)
+
+
+def policy_arg(text: str) -> tuple[str, Any]:
+    """``key=value``: the value as JSON (numbers, true/false, lists, quoted strings), else as
+    the text itself."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(
+            f"expected key=value with a Python name as key, got {text!r}"
+        )
+    try:
+        return key, json.loads(value)
+    except ValueError:
+        return key, value
+
+
+def run_name(text: str) -> str:
+    """A run name: it becomes file names, so letters, digits and ``. _ + -`` only."""
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}", text):
+        raise argparse.ArgumentTypeError(f"expected letters, digits and . _ + -, got {text!r}")
+    return text
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,6 +63,11 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         sandbox=not args.no_sandbox,
         evalset=args.evalset,
+        name=args.name,
+        policy_args=dict(args.policy_arg or []) or None,
+        author=args.author,
+        code_url=args.code_url,
+        force=args.force,
     )
     console.print(format_table(doc))
     if args.out:
@@ -89,6 +118,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="public: the committed -v0 sets; fresh: maps drawn now from a secret, committed to "
         "in OUT/commitment.json before the first episode and revealed in summary.json after the "
         "last (check with `recallgrid verify OUT`)",
+    )
+    s.add_argument(
+        "--name",
+        type=run_name,
+        default=None,
+        help="the run's name, for its files and leaderboard row (default: from the submission)",
+    )
+    s.add_argument(
+        "--policy-arg",
+        type=policy_arg,
+        action="append",
+        metavar="KEY=VALUE",
+        help="a keyword argument for the submission's factory (repeatable; VALUE as JSON or text)",
+    )
+    s.add_argument("--author", default=None, help="who submits it, recorded in summary.json")
+    s.add_argument(
+        "--code-url", default=None, help="where its code is published, recorded in summary.json"
+    )
+    s.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite a finished run in --out (without it, such a folder is refused)",
     )
     s.add_argument(
         "--no-sandbox",

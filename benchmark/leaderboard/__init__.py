@@ -6,12 +6,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from benchmark.leaderboard.page import paper_rows, render
-from benchmark.leaderboard.scores import load_scores, seed_stats
+from benchmark.leaderboard.scores import (
+    ScoreFileError,
+    check_score_file,
+    load_scores,
+    score_files,
+    seed_stats,
+)
 from benchmark.maps.layouts import LAYOUT_NAMES
 
 
 def write_leaderboard(scores_dir: Path, output: Path, plots: bool = True) -> Path:
-    """Write LEADERBOARD.md (and the plots beside it, in ``leaderboard/plots/``)."""
+    """Write LEADERBOARD.md (and the plots beside it, in ``leaderboard/plots/``) once every
+    score file has been checked; raises :class:`ScoreFileError` (nothing written) if one is
+    refused or there is none."""
     from benchmark.leaderboard.plots import plot
 
     scores = load_scores(scores_dir)
@@ -22,4 +30,13 @@ def write_leaderboard(scores_dir: Path, output: Path, plots: bool = True) -> Pat
     return output
 
 
-__all__ = ["load_scores", "paper_rows", "render", "seed_stats", "write_leaderboard"]
+__all__ = [
+    "ScoreFileError",
+    "check_score_file",
+    "load_scores",
+    "paper_rows",
+    "render",
+    "score_files",
+    "seed_stats",
+    "write_leaderboard",
+]

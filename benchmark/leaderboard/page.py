@@ -60,7 +60,9 @@ def render(scores: list[dict[str, Any]]) -> str:
         "mean ± standard deviation over training seeds. The last column is the same submission",
         "scored on a *fresh* set: maps drawn at scoring time from a secret committed to before",
         "the first episode and revealed after the last (`recallgrid score ... --evalset fresh`;",
-        "`recallgrid verify` re-checks a run), which no submission can have seen.",
+        "`recallgrid verify` re-checks a run), which no submission can have seen. Every score",
+        "file is checked before this page is written: all 160 maps of every layout, the",
+        "committed sets' checksums, this recallgrid version, the sandbox (see CONTRIBUTING.md).",
         "",
     ]
     for lay in LAYOUT_NAMES:

@@ -14,6 +14,7 @@ A factory is called with the :class:`benchmark.maps.layouts.Layout` and returns 
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 from pathlib import Path
@@ -65,8 +66,16 @@ def display_name(spec: str) -> str:
     return safe or "policy"
 
 
-def load_policy(spec: str, layout: Layout) -> Any:
-    """The policy a submission string names, or :class:`SubmissionError`."""
+def load_policy(spec: str, layout: Layout, args: dict[str, Any] | None = None) -> Any:
+    """The policy a submission string names, or :class:`SubmissionError`.
+
+    ``args`` are keyword arguments for a factory (``--policy-arg key=value``), so that one file
+    can serve several models; other forms take none."""
+    if args and (spec in BUILTINS or not spec.rpartition(":")[1]):
+        raise SubmissionError(
+            f"submission {spec!r}: --policy-arg applies to module:factory and file.py:factory "
+            "submissions only"
+        )
     if spec == "random":
         from benchmark.experts.random_policy import RandomPolicy
 
@@ -116,9 +125,39 @@ def load_policy(spec: str, layout: Layout) -> Any:
     if not callable(factory):
         raise SubmissionError(f"submission {spec!r}: {target} has no callable {factory_name!r}")
     try:
-        policy = factory(layout)
+        policy = factory(layout, **(args or {}))
     except Exception as e:
-        raise SubmissionError(f"submission {spec!r}: {factory_name}(layout) raised {e!r}") from e
+        call = ", ".join(["layout", *(f"{k}={v!r}" for k, v in (args or {}).items())])
+        raise SubmissionError(f"submission {spec!r}: {factory_name}({call}) raised {e!r}") from e
     if not callable(getattr(policy, "act", None)):
         raise SubmissionError(f"submission {spec!r}: the policy has no act(observation) method")
     return policy
+
+
+def submission_sha256(spec: str) -> str | None:
+    """A content hash of what a submission is: its file, or every file of its folder (a
+    checkpoint, or the package of ``module:factory``), by relative path; None for built-ins,
+    which the recallgrid version names."""
+    if spec in BUILTINS:
+        return None
+    path = Path(spec)
+    target = spec.rpartition(":")[0]
+    if not (path.is_dir() or path.name == "config.json" or path.suffix == ".safetensors"):
+        if target.endswith(".py"):
+            path = Path(target)
+        else:
+            found = importlib.util.find_spec(target.split(".")[0]) if target else None
+            if found is None or not found.origin:
+                return None
+            path = Path(found.origin)
+            path = path.parent if path.name == "__init__.py" else path
+    elif not path.is_dir():
+        path = path.parent
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        if "__pycache__" in f.parts:
+            continue
+        h.update(f.relative_to(path).as_posix().encode() if f != path else f.name.encode())
+        h.update(b"\0" + hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()

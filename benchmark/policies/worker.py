@@ -70,7 +70,7 @@ def _batch_reply(policy: Any, observations: dict, subgoals: bool) -> bytes:
     return wire.actions_reply(np.clip(raw, -1, 2**31), np.clip(goals, -(2**31), 2**31))
 
 
-def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
+def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = None) -> None:
     """Load the submission for ``layout_name`` and answer frames until CLOSE or EOF."""
     from benchmark.core.observation import record_dtype
     from benchmark.envs.env import check_action
@@ -81,7 +81,7 @@ def serve(sock: socket.socket, spec: str, layout_name: str) -> None:
     def load(name: str) -> tuple[Any, Any, dict, bool] | None:
         try:
             layout = load_layout(name)
-            policy = load_policy(spec, layout)
+            policy = load_policy(spec, layout, args)
         except SubmissionError as e:
             sock.sendall(wire.reply(wire.LOAD_ERROR, text=str(e)))
             return None
@@ -166,7 +166,7 @@ def main(argv: list[str]) -> int:
     for path in reversed(cfg.get("sys_path", [])):
         sys.path.insert(0, path)
     os.chdir(cfg.get("cwd") or "/")
-    serve(sock, cfg["spec"], cfg["layout"])
+    serve(sock, cfg["spec"], cfg["layout"], cfg.get("args"))
     return 0
 
 

@@ -2,7 +2,8 @@
 read back exactly, and looked into.
 
 - :mod:`~benchmark.recording.episode`: :class:`EpisodeLog`, one played episode, and its measures;
-- :mod:`~benchmark.recording.schema`: the topics, JSON schemas and board frames of a recording;
+- :mod:`~benchmark.recording.schema`: the topics, JSON and protobuf schemas, log times and board
+  frames of a recording, and the Foxglove layout (:func:`foxglove_layout`);
 - :mod:`~benchmark.recording.mcap_writer`, :mod:`~benchmark.recording.rrd_writer`: the two files;
 - :mod:`~benchmark.recording.recorder`: :class:`RunRecorder`, both files of one run, ``.part``
   until published;
@@ -23,10 +24,22 @@ from benchmark.recording.reader import (
     read_mcap,
 )
 from benchmark.recording.recorder import RunRecorder
-from benchmark.recording.schema import JSON_CHANNELS, STEP_NS, board_frames, events, versions
+from benchmark.recording.schema import (
+    EPOCH_NS,
+    JSON_CHANNELS,
+    STATS_FIELDS,
+    STEP_NS,
+    board_frames,
+    events,
+    foxglove_layout,
+    iter_board_frames,
+    versions,
+)
 
 __all__ = [
+    "EPOCH_NS",
     "JSON_CHANNELS",
+    "STATS_FIELDS",
     "STEP_NS",
     "EpisodeLog",
     "JsonDecoderFactory",
@@ -34,6 +47,8 @@ __all__ = [
     "board_frames",
     "decoder_factories",
     "events",
+    "foxglove_layout",
+    "iter_board_frames",
     "read_header",
     "read_layout",
     "read_mcap",

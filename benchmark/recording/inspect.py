@@ -6,6 +6,7 @@ run is read: it holds every field exactly, the ``.rrd`` is for the viewer).
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -137,15 +138,22 @@ def replay(
 
 def draw_png(layout: Layout, ep: EpisodeLog, path: str | Path, title: str = "") -> Path:
     """The trajectory as a figure in the style of the paper's Figure 3: one arrow colour per
-    subgoal leg, a recall as a gap (the agent jumps back to the start, drawn as a ring)."""
+    subgoal leg, each leg drawn a little off the cell centres (by leg, so that a way out and
+    the way back along the same cells show side by side), a recall as a ring at the start (the
+    agent jumps back). The legend gives each item type's colour and value (and the step that
+    revealed it), the start, the recall ring and the legs."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch, Rectangle
+
+    from benchmark.constants import ITEM_TYPES
+    from benchmark.recording.schema import known_from
 
     board = layout.board
-    fig, ax = plt.subplots(figsize=(board.cols * 0.42 + 1, board.rows * 0.42 + 1))
+    fig, ax = plt.subplots(figsize=(board.cols * 0.42 + 4, board.rows * 0.42 + 1))
     ax.imshow(board.walls, cmap="Greys", vmin=0, vmax=1.6, origin="upper")
     for i, cell in enumerate(ep.item_cells):
         r, c = divmod(int(cell), board.cols)
@@ -156,26 +164,71 @@ def draw_png(layout: Layout, ep: EpisodeLog, path: str | Path, title: str = "") 
 
     cmap = plt.get_cmap("tab10")
     leg, goal = -1, None
+    legs: dict[int, int] = {}  # leg -> its subgoal
     prev = int(ep.start_cell)
     for k, a in enumerate(ep.actions):
         g = ep.subgoals[k]
         if g != goal:
             goal, leg = g, leg + 1
+            legs[leg] = g
         cur = int(ep.positions[k])
         if a == RECALL:
             ax.plot(sc, sr, marker="o", ms=16, mfc="none", mec="black", mew=1.5, zorder=4)
         elif cur != prev:
             (r0, c0), (r1, c1) = divmod(prev, board.cols), divmod(cur, board.cols)
+            off = ((leg % 5) - 2) * 0.09  # each leg on its own lane, across the move
+            dx, dy = (0.0, off) if r0 == r1 else (off, 0.0)
             ax.annotate(
                 "",
-                xy=(c1, r1),
-                xytext=(c0, r0),
-                arrowprops={"arrowstyle": "->", "color": cmap(leg % 10), "lw": 2},
+                xy=(c1 + dx, r1 + dy),
+                xytext=(c0 + dx, r0 + dy),
+                arrowprops={
+                    "arrowstyle": "-|>",
+                    "color": cmap(leg % 10),
+                    "lw": 1.8,
+                    "mutation_scale": 10,
+                    "shrinkA": 0,
+                    "shrinkB": 0,
+                },
                 zorder=5,
             )
         prev = cur
     ax.set_xticks([])
     ax.set_yticks([])
+
+    known = known_from(ep, NUM_TYPES)
+    handles: list[Any] = []
+    for t in sorted({int(t) for t in ep.item_types}):
+        value = float(ep.hidden_values[t]) if t < len(ep.hidden_values) else float("nan")
+        when = (
+            f"revealed at step {known[t] - 1}" if known[t] <= len(ep.actions) else "never revealed"
+        )
+        handles.append(
+            Patch(color=TYPE_COLORS[t] / 255, label=f"{ITEM_TYPES[t]} = {value:.3g} ({when})")
+        )
+    handles.append(
+        Line2D([], [], marker="s", ms=9, mfc="none", mec="tab:blue", mew=2, ls="", label="start")
+    )
+    if RECALL in ep.actions:
+        handles.append(
+            Line2D(
+                [], [], marker="o", ms=12, mfc="none", mec="black", mew=1.5, ls="", label="recall"
+            )
+        )
+    for j, g in list(legs.items())[:10]:
+        handles.append(
+            Line2D([], [], color=cmap(j % 10), lw=2, label=f"leg {j}: {subgoal_name(g)}")
+        )
+    if len(legs) > 10:
+        handles.append(Line2D([], [], color="none", label=f"... {len(legs) - 10} more legs"))
+    ax.legend(
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        fontsize=8,
+        frameon=False,
+        borderaxespad=0,
+    )
     rec = ep.record()
     ax.set_title(
         title
@@ -193,14 +246,56 @@ def subgoal_name(g: int) -> str:
     return {SUBGOAL_NONE: "none", SUBGOAL_RECALL: "recall"}.get(g, f"item {g}")
 
 
-def view(path: str | Path) -> int:
-    """Open a recording in the Rerun viewer (the ``.rrd`` of the run if there is one)."""
+BIND = "127.0.0.1"  # the viewer's servers listen on this machine only
+WEB_PORT = 9090  # rerun's defaults
+GRPC_PORT = 9876
+
+
+def has_display() -> bool:
+    """Whether a native viewer window can open (on Linux and the BSDs: an X or Wayland display)."""
+    if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_command(
+    path: str | Path,
+    web: bool = False,
+    web_port: int = WEB_PORT,
+    grpc_port: int = GRPC_PORT,
+) -> list[str]:
+    """The ``rerun`` command line that views a recording (the ``.rrd`` of the run if there is
+    one), its servers bound to 127.0.0.1. ``web``: serve the web viewer over HTTP on
+    ``web_port`` (open ``http://127.0.0.1:<web_port>``), no window needed."""
     p = Path(path)
     if p.suffix == ".mcap":
         rrd = p.with_suffix(".rrd")
         p = rrd if rrd.exists() else p  # the viewer also reads .mcap directly
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    return subprocess.call([exe, str(p)])
+    argv = [exe, "--bind", BIND, "--port", str(grpc_port)]
+    if web:
+        argv += ["--serve-web", "--web-viewer-port", str(web_port)]
+    return [*argv, str(p)]
+
+
+def view(
+    path: str | Path,
+    web: bool | None = None,
+    web_port: int = WEB_PORT,
+    grpc_port: int = GRPC_PORT,
+) -> int:
+    """Open a recording in the Rerun viewer: a native window, or with ``web`` (the default where
+    there is no display) the web viewer served on 127.0.0.1 until interrupted."""
+    if web is None:
+        web = not has_display()
+        if web:
+            print(
+                f"no display: serving the web viewer at http://{BIND}:{web_port} "
+                "(Ctrl-C to stop; from another machine: ssh -L "
+                f"{web_port}:{BIND}:{web_port} -L {grpc_port}:{BIND}:{grpc_port})",
+                file=sys.stderr,
+            )
+    return subprocess.call(viewer_command(path, web, web_port, grpc_port))
 
 
 __all__ = [
@@ -211,4 +306,5 @@ __all__ = [
     "states",
     "subgoal_name",
     "view",
+    "viewer_command",
 ]

@@ -1,6 +1,8 @@
-"""The MCAP half of a recording: JSON channels beside foxglove.RawImage and foxglove.Log.
+"""The MCAP half of a recording: JSON channels beside foxglove.RawImage and foxglove.Log, and the
+protobuf ``recallgrid.StepStats`` channel for plots.
 
-The topics and schemas are :mod:`benchmark.recording.schema`'s.
+The topics and schemas are :mod:`benchmark.recording.schema`'s. Log times start at ``EPOCH_NS``
+and follow the episodes one after another, so a run's file depends on its episodes only.
 """
 
 from __future__ import annotations
@@ -8,11 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchmark.maps.layouts import Layout
 from benchmark.recording.episode import EpisodeLog
 from benchmark.recording.schema import (
+    EPISODE_GAP_STEPS,
+    EPOCH_NS,
     JSON_CHANNELS,
     STEP_NS,
     TOPIC_EPISODE,
@@ -22,18 +24,23 @@ from benchmark.recording.schema import (
     TOPIC_HIDDEN,
     TOPIC_LOG,
     TOPIC_RUN,
+    TOPIC_STATS,
     TOPIC_STEP,
-    board_frames,
     dumps,
     event_text,
     events,
+    iter_board_frames,
     num_json,
     observations_json,
+    stamp,
+    stats_descriptor,
+    step_stats,
 )
 
 
 class McapWriter:
-    """The MCAP half of a run: JSON channels plus foxglove.RawImage / foxglove.Log."""
+    """The MCAP half of a run: JSON channels plus foxglove.RawImage / foxglove.Log and the
+    protobuf ``/recallgrid/stats``."""
 
     def __init__(self, path: Path, header: dict[str, Any], layout: Layout, cell: int) -> None:
         import foxglove
@@ -42,7 +49,7 @@ class McapWriter:
 
         self._layout, self._cell = layout, cell
         board = layout.board
-        self._frames = np.empty((0, board.rows * cell, board.cols * cell, 3), np.uint8)
+        self._shape = (board.rows * cell, board.cols * cell)
         self._texts: dict[tuple[Any, ...], str] = {}  # observations_json's cache
         # foxglove-sdk's (Rust) writer holds every channel: our JSON ones and its well-known
         # ones. Chunks are finished by flush() at each episode end; the size bounds long ones.
@@ -67,13 +74,21 @@ class McapWriter:
                 metadata=meta,
             )
             self._ch[topic] = ch.base
+        self._stats = foxglove.Channel(
+            TOPIC_STATS,
+            schema=foxglove.Schema(
+                name="recallgrid.StepStats", encoding="protobuf", data=stats_descriptor()
+            ),
+            message_encoding="protobuf",
+            context=self._ctx,
+        ).base
         self._grid = RawImageChannel(TOPIC_GRID, context=self._ctx)
         self._logs = LogChannel(TOPIC_LOG, context=self._ctx)
         self._w.write_metadata(
             "recallgrid.run",
             {k: v if isinstance(v, str) else dumps(v) for k, v in header.items()},
         )
-        self._t = 0
+        self._t = EPOCH_NS
         self._put(TOPIC_RUN, self._t, dumps(header).encode())
         self._w.flush()
 
@@ -83,7 +98,7 @@ class McapWriter:
     def _log(self, t: int, text: str, warn: bool = False) -> None:
         from foxglove.messages import Log, LogLevel, Timestamp
 
-        sec, nsec = divmod(t, 1_000_000_000)
+        sec, nsec = stamp(t)
         msg = Log(
             timestamp=Timestamp(sec=sec, nsec=nsec),
             level=LogLevel.Warning if warn else LogLevel.Info,
@@ -144,13 +159,15 @@ class McapWriter:
             self._put(TOPIC_EVENT, t, dumps({"episode": index, **e}).encode())
             self._log(t, f"episode {index} {event_text(e)}", warn=e["kind"] == "recall")
 
-        if len(self._frames) < n + 1:  # one buffer for every episode's frames
-            self._frames = np.empty((2 * (n + 1), *self._frames.shape[1:]), np.uint8)
-        frames = board_frames(self._layout, ep, self._cell, self._frames)
-        _, h, w, _ = frames.shape
-        for k in range(len(frames)):
+        stats = step_stats(index, ep).tobytes()
+        size = len(stats) // (n + 1)
+        put = self._stats.log
+        for k in range(n + 1):
+            put(stats[k * size : (k + 1) * size], log_time=t0 + k * STEP_NS)
+        h, w = self._shape
+        for k, frame in enumerate(iter_board_frames(self._layout, ep, self._cell)):
             t = t0 + k * STEP_NS
-            sec, nsec = divmod(t, 1_000_000_000)
+            sec, nsec = stamp(t)
             img = RawImage(
                 timestamp=Timestamp(sec=sec, nsec=nsec),
                 frame_id="grid",
@@ -158,7 +175,7 @@ class McapWriter:
                 height=h,
                 encoding="rgb8",
                 step=w * 3,
-                data=frames[k].tobytes(),
+                data=frame.tobytes(),
             )
             self._grid.log(img, log_time=t)
 
@@ -178,7 +195,7 @@ class McapWriter:
             f"episode {index} end: {'success' if ep.success else 'failure'}, {n} steps, "
             f"status {ep.status}",
         )
-        self._t = t_end + 2 * STEP_NS
+        self._t = t_end + EPISODE_GAP_STEPS * STEP_NS
         self._w.flush()  # every message of this episode is now in a finished chunk on disk
 
     def close(self) -> None:

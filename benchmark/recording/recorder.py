@@ -10,8 +10,10 @@ finished, truncated or ``.part`` file; :func:`benchmark.scoring.rescore` re-scor
 
 Cost
 ----
-About 2.5 ms of CPU per greedy episode on the 2-core CI machine (MCAP ~1.1, RRD ~1.4), on the
-scorer's process, while the workers play; ``python scripts/bench_recording.py`` measures it.
+About 6 ms of CPU per greedy episode on the 2-core CI machine (MCAP ~4.4, most of it the
+16-pixel-a-cell board frames going through foxglove-sdk's writer; RRD ~1.6), on the scorer's
+process, while the workers play; ``python scripts/bench_recording.py`` measures it.
+``image_cell=4`` brings the MCAP back to ~1.7 ms (values are then not drawn).
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ next. The environment lives in the worker and the policy in its own process
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ class Chunk:
     keep_observations: bool
     sandbox: bool = True
     fresh: tuple[int, int] | None = None  # (secret, maps) of a fresh evaluation set
+    args: str = "{}"  # the factory's keyword arguments, as JSON
 
 
 class _InProcess:
@@ -119,7 +121,7 @@ def _worker_layout(layout: str, fresh: tuple[int, int] | None) -> tuple[EvalSet,
 
 
 def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
-    key = (chunk.policy, chunk.layout, chunk.limits, chunk.sandbox)
+    key = (chunk.policy, chunk.layout, chunk.limits, chunk.sandbox, chunk.args)
     runner = _WORKER.get("runner")
     old = _WORKER.get("runner_key")
     if (
@@ -128,7 +130,7 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
         and old is not None
         and old != key
         and old[0::2] == key[0::2]  # the same submission and limits, another layout
-        and old[3] == key[3]
+        and old[3:] == key[3:]
     ):
         runner.switch(chunk.layout)
         _WORKER["runner_key"] = key
@@ -144,7 +146,9 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
         if is_privileged(chunk.policy):
             runner = _InProcess(chunk.policy, evalset)
         else:
-            runner = PolicyProcess(chunk.policy, chunk.layout, chunk.limits, chunk.sandbox)
+            runner = PolicyProcess(
+                chunk.policy, chunk.layout, chunk.limits, chunk.sandbox, json.loads(chunk.args)
+            )
         _WORKER.update(runner=runner, runner_key=key)
     return runner
 
@@ -182,17 +186,25 @@ def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
 
 
 def check_submission(
-    policy: str, layout: str = "maze", limits: Limits | None = None, sandbox: bool = True
+    policy: str,
+    layout: str = "maze",
+    limits: Limits | None = None,
+    sandbox: bool = True,
+    args: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Load the submission once in its own process; the isolation it ran under."""
-    isolation, runner = open_submission(policy, layout, limits, sandbox)
+    isolation, runner = open_submission(policy, layout, limits, sandbox, args)
     if runner is not None:
         runner.close()
     return isolation
 
 
 def open_submission(
-    policy: str, layout: str = "maze", limits: Limits | None = None, sandbox: bool = True
+    policy: str,
+    layout: str = "maze",
+    limits: Limits | None = None,
+    sandbox: bool = True,
+    args: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], PolicyProcess | None]:
     """Load the submission in its own process: (the isolation in force, the running process;
     None for the privileged reference, which plays in the scorer's process).
@@ -202,10 +214,10 @@ def open_submission(
     if is_privileged(policy):
         from benchmark.maps.layouts import load_layout
 
-        load_policy(policy, load_layout(layout))
+        load_policy(policy, load_layout(layout), args)
         return dict(_InProcess.isolation), None
     try:
-        return_runner = PolicyProcess(policy, layout, limits or Limits(), sandbox)
+        return_runner = PolicyProcess(policy, layout, limits or Limits(), sandbox, args)
     except SandboxUnavailable as e:
         raise SandboxUnavailable(
             f"the policy's sandbox cannot be set up here ({e}); score trusted local code with "

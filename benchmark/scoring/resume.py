@@ -36,6 +36,7 @@ RESUME_FIELDS = (
     "episodes",
     "limits",
     "sandbox",
+    "args",
 )
 
 
@@ -46,6 +47,7 @@ def run_meta(
     episodes: int,
     limits: Limits,
     sandbox: bool = True,
+    args: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """What a run's recordings say about it (their ``run_meta``); resuming compares it."""
     return {
@@ -56,13 +58,15 @@ def run_meta(
         "episodes": episodes,
         "limits": asdict(limits),
         "sandbox": sandbox,
+        "args": args or {},
         "versions": versions(),
     }
 
 
-def run_name(policy: str, layout: str) -> str:
-    """The file name stem of a run's recordings."""
-    return f"{display_name(policy)}-{layout}"
+def run_name(policy: str, layout: str, name: str | None = None) -> str:
+    """The file name stem of a run's recordings: the run's name (default: the submission's
+    short name) and the layout."""
+    return f"{name or display_name(policy)}-{layout}"
 
 
 def partial_files(rec_dir: Path, name: str) -> list[Path]:

@@ -151,14 +151,30 @@ class PolicyProcess:
     marks such results). ``isolation`` is what the policy's process reported was in force.
     """
 
-    def __init__(self, spec: str, layout_source: str, limits: Limits, sandbox: bool = True) -> None:
+    def __init__(
+        self,
+        spec: str,
+        layout_source: str,
+        limits: Limits,
+        sandbox: bool = True,
+        args: dict[str, Any] | None = None,
+    ) -> None:
         self.limits = limits
         mine, theirs = socket.socketpair()
         spec = absolute_spec(spec)
-        _, sys_path = submission_paths(spec)
+        folders, sys_path = submission_paths(spec)
+        shared = [f for f in folders if f in ("/", "/tmp", "/dev/shm", os.path.expanduser("~"))]
+        if sandbox and shared:
+            raise PolicyFailure(
+                "error",
+                f"submission {spec!r}: its folder {shared[0]} is readable inside the sandbox, and "
+                "that folder is shared with everything else: move the submission into a folder "
+                "of its own",
+            )
         cfg = {
             "fd": theirs.fileno(),
             "spec": spec,
+            "args": args or {},
             "layout": layout_source,
             "sandbox": sandbox,
             "jail": {"memory_mb": limits.memory_mb, **jail_paths(spec)},

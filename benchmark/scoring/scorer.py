@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import random
+import re
 import sys
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -23,7 +24,7 @@ from typing import Any
 
 from benchmark.executor import get_executor
 from benchmark.maps.layouts import LAYOUT_NAMES
-from benchmark.policies.submission import display_name, is_privileged
+from benchmark.policies.submission import display_name, is_privileged, submission_sha256
 from benchmark.recording.episode import EpisodeLog
 from benchmark.scoring.evalsets import (
     EVAL_MAPS,
@@ -44,7 +45,7 @@ from benchmark.scoring.play import (
     score_chunk,
 )
 from benchmark.scoring.results import LayoutResult, versions, write_results
-from benchmark.scoring.resume import Plan, partial_files, recover, run_meta, run_name
+from benchmark.scoring.resume import Plan, ResumeError, partial_files, recover, run_meta, run_name
 from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
 
 
@@ -61,6 +62,11 @@ def score(
     sandbox: bool = True,
     evalset: str = "public",
     batch: bool = True,
+    name: str | None = None,
+    policy_args: dict[str, Any] | None = None,
+    author: str | None = None,
+    code_url: str | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
 
@@ -70,6 +76,11 @@ def score(
     fresh run that finds an unfinished one there. Raises ``PolicyFailure`` if the submission
     cannot be loaded at all, ``SandboxUnavailable`` if the policy's sandbox cannot be set up
     here (``sandbox=False`` scores trusted local code without it; the summary says so).
+
+    ``name`` names the run (its files and rows; default: the submission's short name),
+    ``policy_args`` are keyword arguments for a factory; the summary records them with the
+    submission's content hash and the optional ``author`` and ``code_url``. A folder that holds
+    a finished run is refused (``ResumeError``) unless ``force`` or ``resume``.
 
     A policy with ``act_batch`` plays each layout's maps in lockstep through the batched core,
     one call a step for all of them (``batch=False``: map by map, as any other policy).
@@ -95,6 +106,13 @@ def score(
         raise ValueError("a fresh evaluation set cannot be resumed: its secret is not kept")
     limits = limits or Limits()
     out_dir = Path(out) if out is not None else None
+    if name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}", name):
+        raise ValueError(f"name {name!r}: expected letters, digits and . _ + - (a file name)")
+    if out_dir is not None and (out_dir / "summary.json").exists() and not (force or resume):
+        raise ResumeError(
+            f"{out_dir / 'summary.json'}: this folder holds a finished run; pass --force to "
+            "overwrite it, --resume to continue it, or score into another --out"
+        )
     rec_dir = out_dir / "recordings" if (record and out_dir is not None) else None
     fresh: tuple[int, int] | None = None
     if evalset == FRESH:
@@ -109,10 +127,10 @@ def score(
         evalsets = {lay: load_evalset(lay) for lay in layouts}
     plans = {}
     for lay in layouts:  # every layout is checked before any is played
-        meta = run_meta(policy, lay, evalsets[lay], n, limits, sandbox)
-        name = run_name(policy, lay)
-        plans[lay] = recover(rec_dir, name, meta, resume) if rec_dir else Plan(name, meta)
-    isolation, runner = open_submission(policy, layouts[0], limits, sandbox)
+        meta = run_meta(policy, lay, evalsets[lay], n, limits, sandbox, policy_args)
+        stem = run_name(policy, lay, name)
+        plans[lay] = recover(rec_dir, stem, meta, resume) if rec_dir else Plan(stem, meta)
+    isolation, runner = open_submission(policy, layouts[0], limits, sandbox, policy_args)
     if runner is not None and not (runner.batched and batch):
         runner.close()  # per-map play: each worker starts its own
         runner = None
@@ -141,7 +159,14 @@ def score(
         close_runners()  # the serial executor's, kept in this process
     doc = {
         "policy": policy,
-        "name": display_name(policy),
+        "name": name or display_name(policy),
+        "submission": {
+            "spec": policy,
+            "sha256": submission_sha256(policy),
+            "args": policy_args or {},
+            "author": author,
+            "code_url": code_url,
+        },
         "privileged": is_privileged(policy),
         "isolation": isolation,
         "evalset": (
@@ -198,8 +223,10 @@ def _run_layout(
     # place in the run; recorded and reported in map order all the same.
     random.SystemRandom().shuffle(missing)
     keep = rec_dir is not None
+    args = json.dumps(meta.get("args", {}), sort_keys=True)
     chunks = [
-        Chunk(meta["policy"], meta["layout"], (i,), limits, keep, sandbox, fresh) for i in missing
+        Chunk(meta["policy"], meta["layout"], (i,), limits, keep, sandbox, fresh, args)
+        for i in missing
     ]
     if runner is not None and missing:  # a batched policy: every missing map at once
         try:
@@ -210,7 +237,7 @@ def _run_layout(
             lockstep = failed_logs(evalset, missing, chunks[0], e)
         played: Any = iter([[log] for log in lockstep])
     else:
-        desc = None if quiet else f"{display_name(meta['policy'])} {meta['layout']}"
+        desc = None if quiet else f"{plan.name}"
         played = _played(executor, chunks, evalset, desc)
     logs: list[EpisodeLog] = []
     waiting = dict(plan.recovered)  # map index -> episode, until its turn in map order
@@ -250,7 +277,7 @@ def _played(executor: Any, chunks: list[Chunk], evalset: EvalSet, desc: str | No
     todo = list(chunks)
     while todo:
         try:
-            for logs in executor.map(score_chunk, todo, desc=desc):
+            for logs in executor.map(score_chunk, list(todo), desc=desc):  # a copy: popped below
                 todo.pop(0)
                 yield logs
         except BrokenProcessPool as e:

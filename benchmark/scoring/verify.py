@@ -106,7 +106,11 @@ def verify_run(out: Path | str) -> RunCheck:
             check.problems.append(f"{rel}: SHA-256 differs from summary.json's")
     for layout, published in doc["layouts"].items():
         check.layouts.append(layout)
-        rec = check.out / "recordings" / f"{display_name(doc['policy'])}-{layout}.mcap"
+        rec = (
+            check.out
+            / "recordings"
+            / f"{doc.get('name') or display_name(doc['policy'])}-{layout}.mcap"
+        )
         if not rec.exists():
             check.problems.append(f"{rec}: no recording to replay")
             continue
