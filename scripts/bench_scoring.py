@@ -45,16 +45,35 @@ def play_time(policy: str, layout: str, batch: bool) -> tuple[float, int]:
     return time.perf_counter() - t, round(s["mean_steps"] * s["episodes"])
 
 
-def first_action(sandbox: bool) -> float:
+def first_action(sandbox: bool, spec: str = "greedy", args: dict | None = None) -> float:
     env = RecallGridEnv("cross")
     obs, _ = env.reset(seed=0)
     t = time.perf_counter()
-    p = PolicyProcess("greedy", "cross", Limits(), sandbox)
+    p = PolicyProcess(spec, "cross", Limits(), sandbox, args)
     p.reset(obs, 5.0)
     p.act(obs, 5.0)
     dt = time.perf_counter() - t
     p.close()
     return dt
+
+
+def sb3_submission() -> tuple[str, dict] | None:
+    """(spec, factory args) of the SB3 example with a tiny model in a folder of its own, or
+    None where stable-baselines3 is not installed."""
+    import importlib.util
+    import shutil
+    import tempfile
+
+    if importlib.util.find_spec("stable_baselines3") is None:
+        return None
+    example = Path(__file__).resolve().parents[1] / "examples" / "sb3_ppo.py"
+    folder = Path(tempfile.mkdtemp(prefix="recallgrid-bench-sb3-"))
+    shutil.copy(example, folder / example.name)
+    spec = importlib.util.spec_from_file_location("sb3_ppo", folder / example.name)
+    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    module.main(["--timesteps", "256", "--n-envs", "1", "--out", str(folder / "tiny.zip")])
+    return f"{folder / example.name}:factory", {"model_path": "tiny.zip"}
 
 
 def main() -> None:
@@ -75,6 +94,10 @@ def main() -> None:
     print(f"policy start to first action (median of {args.starts})")
     print(f"  plain process  {starts[0]:6.3f} s")
     print(f"  sandbox        {starts[1]:6.3f} s   +{starts[1] - starts[0]:.3f} s (target <= 0.5 s)")
+    sb3 = sb3_submission()
+    if sb3 is not None:
+        t_sb3 = statistics.median(first_action(True, *sb3) for _ in range(3))
+        print(f"  SB3 PPO submission (examples/sb3_ppo.py), sandbox   {t_sb3:6.3f} s (median of 3)")
     for policy, layout in (("random", "cross"), (CHECKPOINT, "cross")):
         best: dict[bool, tuple[float, int]] = {}
         for _ in range(args.repeats):

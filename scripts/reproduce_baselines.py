@@ -7,7 +7,9 @@
     python scripts/reproduce_baselines.py all    # the three, then `recallgrid leaderboard`
 
 ``train`` skips a run whose checkpoint is complete with the same config, and resumes one that
-was stopped; runs spread over local processes through ``benchmark.executor`` (one per core).
+was stopped; runs spread over local processes through ``benchmark.executor`` (one per core),
+or over Ray tasks with ``--executor ray`` (checkpoints are played in lockstep in the scorer's
+process, so scoring them does not use it).
 ``score`` re-scores the committed checkpoints from a fresh clone; each run is equivalent to
 ``recallgrid score checkpoints/<layout>/<method>/seed<S> --layout <layout> --no-record``, and
 each training run to ``recallgrid train <method> --layout <layout> --seed <S>`` (RL²:
@@ -85,10 +87,10 @@ def _train(cfg: Config) -> tuple[str, float]:
     return str(cfg.folder), float(seconds)
 
 
-def train(cfgs: list[Config], workers: int | None) -> None:
+def train(cfgs: list[Config], workers: int | None, backend: str | None = None) -> None:
     todo = [c for c in cfgs if not _done(c)]
     print(f"{len(cfgs) - len(todo)} of {len(cfgs)} runs already complete; training {len(todo)}")
-    executor = get_executor(workers)
+    executor = get_executor(workers, backend)
     try:
         for folder, seconds in executor.map(_train, todo, desc="training"):
             print(f"{folder}: {seconds:.1f} s")
@@ -96,11 +98,19 @@ def train(cfgs: list[Config], workers: int | None) -> None:
         executor.close()
 
 
-def score_all(cfgs: list[Config], workers: int | None) -> None:
+def rescore(cfg: Config, workers: int | None, backend: str | None) -> dict:
+    """A committed checkpoint scored on its layout's evaluation set, no recordings."""
     from benchmark.scoring import score
 
+    return score(
+        str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True, executor=backend
+    )
+
+
+def score_all(cfgs: list[Config], workers: int | None, backend: str | None = None) -> None:
+
     for cfg in cfgs:
-        doc = score(str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True)
+        doc = rescore(cfg, workers, backend)
         training = json.loads((cfg.folder / "config.json").read_text())["training"]
         doc |= {
             "method": label_of(cfg),
@@ -118,21 +128,19 @@ def score_all(cfgs: list[Config], workers: int | None) -> None:
         )
 
 
-def check_all(cfgs: list[Config], workers: int | None) -> int:
+def check_all(cfgs: list[Config], workers: int | None, backend: str | None = None) -> int:
     """Re-score every committed checkpoint and compare with its committed score file: the
     number of runs whose metrics differ (each named, with the first field that does)."""
     import time
 
     from rich.progress import Progress
 
-    from benchmark.scoring import score
-
     bad, t0 = 0, time.perf_counter()
     with Progress(transient=True) as bar:
         task = bar.add_task("re-scoring the committed checkpoints", total=len(cfgs))
         for cfg in cfgs:
             committed = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
-            doc = score(str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True)
+            doc = rescore(cfg, workers, backend)
             want = json.loads(committed.read_text())["layouts"][cfg.layout]
             got = json.loads(json.dumps(doc["layouts"][cfg.layout]))
             diff = [k for k in sorted(set(want) | set(got)) if want.get(k) != got.get(k)]
@@ -173,15 +181,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--layouts", nargs="+", default=list(LAYOUT_NAMES), choices=LAYOUT_NAMES)
     p.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default=None,
+        help="local processes or Ray tasks (default: $RECALLGRID_EXECUTOR, else local)",
+    )
     args = p.parse_args(argv)
     os.chdir(ROOT)
     cfgs = configs(args.methods, args.layouts, args.seeds)
     if args.command in ("train", "all"):
-        train(cfgs, args.workers)
+        train(cfgs, args.workers, args.executor)
     if args.command in ("score", "all"):
-        score_all(cfgs, args.workers)
+        score_all(cfgs, args.workers, args.executor)
     if args.command == "check":
-        return 1 if check_all(cfgs, args.workers) else 0
+        return 1 if check_all(cfgs, args.workers, args.executor) else 0
     if args.command in ("times", "all"):
         times(cfgs)
     if args.command == "all":

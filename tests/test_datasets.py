@@ -429,6 +429,131 @@ def test_download__missing_asset_is_a_clear_error(built: tuple[Path, Path], tmp_
     assert _leftovers(tmp_path) == []
 
 
+class _StaticServer:
+    """Serves a folder with the standard library's static file handler on 127.0.0.1."""
+
+    def __init__(self, folder: Path) -> None:
+        import functools
+
+        class Quiet(http.server.SimpleHTTPRequestHandler):
+            def log_message(self, *args: object) -> None:
+                pass
+
+        handler = functools.partial(Quiet, directory=str(folder))
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    def __enter__(self) -> _StaticServer:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def test_download__without_a_mirror_says_how_to_name_one(
+    built: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(D.DatasetError, match=rf"--from URL.*\${D.URL_ENV}"):
+        D.download(GREEDY, None, tmp_path, built[1])
+    assert datasets_main(["--cache", str(tmp_path), "download", GREEDY]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--from" in err and D.URL_ENV in err
+    assert _leftovers(tmp_path) == []
+
+
+def test_publish__a_static_server_of_the_folder_is_a_mirror(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    mirror = tmp_path / "mirror"
+    for did in (GREEDY, OPTIMAL):
+        assert D.publish(did, mirror, built[0], built[1]) == mirror
+    manifest = json.loads((mirror / D.MANIFEST).read_text())
+    assets = {D.parse_id(d).asset_name(f) for d in (GREEDY, OPTIMAL) for f in D.FILES}
+    assert set(manifest["assets"]) == assets and set(p.name for p in mirror.iterdir()) == {
+        *assets,
+        D.MANIFEST,
+    }
+    for asset, entry in manifest["assets"].items():
+        assert entry["bytes"] == (mirror / asset).stat().st_size
+        assert entry["sha256"] == D.file_sha256(mirror / asset)
+    cache = tmp_path / "fresh"
+    with _StaticServer(mirror) as srv:
+        for did in (GREEDY, OPTIMAL):
+            D.download(did, srv.url, cache, built[1], backoff=0)
+    for did in (GREEDY, OPTIMAL):
+        assert D.verify(did, cache, built[1]).ok
+        assert D.load(did, cache).steps.equals(D.load(did, built[0]).steps)
+
+
+def test_download_all__fetches_what_is_there_and_names_the_missing(
+    built: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mirror, cache = tmp_path / "mirror", tmp_path / "cache"
+    D.publish(GREEDY, mirror, built[0], built[1])  # OPTIMAL and the other layouts are absent
+    with _StaticServer(mirror) as srv:
+        argv = ["--cache", str(cache), "download", "all", "--from", srv.url]
+        assert datasets_main([*argv, "--cards", str(built[1]), "--retries", "0"]) == 1
+    err = capsys.readouterr().err
+    assert D.verify(GREEDY, cache, built[1]).ok
+    missing = [d for d in D.DATASET_IDS if d != GREEDY]
+    summary = " ".join(err.split())  # rich wraps long lines
+    assert f"{len(missing)} of {len(D.DATASET_IDS)} datasets missing" in summary
+    assert all(d in summary.rsplit("datasets missing", 1)[1] for d in missing)
+
+
+def test_get__cache_else_mirror_else_a_checked_build(
+    built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    got = D.get(GREEDY, None, built[0], built[1])
+    assert got.source == "cache" and got.path == D.dataset_dir(GREEDY, built[0])
+    mirror = tmp_path / "mirror"
+    D.publish(GREEDY, mirror, built[0], built[1])
+    with _StaticServer(mirror) as srv:
+        monkeypatch.setenv(D.URL_ENV, srv.url)
+        got = D.get(GREEDY, None, tmp_path / "a", built[1])
+    assert got.source == "mirror" and srv.url in got.message and "\n" not in got.message
+    monkeypatch.delenv(D.URL_ENV)
+    got = D.get(GREEDY, None, tmp_path / "b", built[1])
+    assert got.source == "build" and "built locally" in got.message
+    assert D.load(GREEDY, tmp_path / "b").steps.equals(D.load(GREEDY, built[0]).steps)
+    # load(fetch=True) goes the same way: here a build checked against the committed card
+    assert len(D.load(OPTIMAL, tmp_path / "c", fetch=True)) == D.DEFAULT_EPISODES
+
+
+def test_get__a_build_that_differs_from_the_cards_is_refused(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    cards = tmp_path / "cards"
+    folder = cards / D.parse_id(GREEDY).folder
+    folder.mkdir(parents=True)
+    meta = _meta(built[0], GREEDY)
+    meta["files"]["steps.parquet"]["content_sha256"] = "sha256:" + "0" * 64
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(D.DatasetError, match=r"differs from the committed metadata.json"):
+        D.get(GREEDY, None, tmp_path / "cache", cards)
+
+
+def test_files__readable_by_others_and_steps_readable_by_pyarrow_dataset(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import pyarrow.dataset as pads
+
+    folder = D.dataset_dir(GREEDY, built[0])
+    for f in folder.iterdir():
+        assert f.stat().st_mode & 0o044 == 0o044, f
+    mirror = tmp_path / "mirror"
+    D.publish(GREEDY, mirror, built[0], built[1])
+    with _StaticServer(mirror) as srv:
+        got = D.download(GREEDY, srv.url, tmp_path / "dl", built[1], backoff=0)
+    for f in got.iterdir():
+        assert f.stat().st_mode & 0o044 == 0o044, f
+    table = pads.dataset(folder / "steps.parquet", format="parquet").to_table()
+    assert table.equals(D.load(GREEDY, built[0]).steps)
+
+
 # ------------------------------------------------------------------------------------------
 # export and third-party readers
 
@@ -438,7 +563,7 @@ def test_export_minari__loads_with_normalised_scores(
 ) -> None:
     minari = pytest.importorskip("minari")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    D.export_minari(OPTIMAL, built[0])
+    D.export_minari(OPTIMAL, built[0], progress=True)
     mds = minari.load_dataset(OPTIMAL)
     assert mds.total_episodes == EPISODES
     ours = D.load(OPTIMAL, built[0])
@@ -446,7 +571,20 @@ def test_export_minari__loads_with_normalised_scores(
     stored = next(ours.iter_episodes([0]))
     np.testing.assert_array_equal(ep.actions, stored.actions)
     np.testing.assert_array_equal(ep.rewards, stored.rewards)
-    np.testing.assert_array_equal(ep.observations["position"][:-1], stored.observations["position"])
+    for i, (ep, stored) in enumerate(
+        zip(mds.iterate_episodes(), ours.iter_episodes(), strict=True)
+    ):
+        assert ep.id == i and len(ep.actions) == len(stored)
+        np.testing.assert_array_equal(ep.actions, stored.actions)
+        np.testing.assert_array_equal(ep.rewards, stored.rewards)
+        np.testing.assert_array_equal(ep.terminations, stored.terminations)
+        np.testing.assert_array_equal(ep.truncations, stored.truncations)
+        for k, v in stored.observations.items():
+            np.testing.assert_array_equal(ep.observations[k][:-1], v)
+            np.testing.assert_array_equal(ep.observations[k][-1], stored.final_observation[k])
+        np.testing.assert_array_equal(ep.infos["subgoal"][:-1, 0], stored.subgoals)
+        np.testing.assert_array_equal(ep.infos["picked"][1:, 0], stored.picked)
+        np.testing.assert_array_equal(ep.infos["inventory"][1:, 0], stored.inventory)
     returns = ours.episodes.column("return").to_numpy()
     assert np.mean(minari.get_normalized_score(mds, returns)) == pytest.approx(1.0)
     rand = np.array([ours.metadata["ref_min_score"]])

@@ -1,18 +1,26 @@
-"""``recallgrid datasets``: list, build, download, verify and export the expert datasets."""
+"""``recallgrid datasets``: list, get, build, download, publish, verify and export the expert
+datasets."""
 
 from __future__ import annotations
 
 import argparse
 
-from benchmark.cli.parsing import Parser, fail, int_range, new_file, run_reporting, suggest
+from benchmark.cli.parsing import (
+    Parser,
+    fail,
+    int_range,
+    new_file,
+    one_line,
+    run_reporting,
+    suggest,
+)
 from benchmark.datasets.builder import build
 from benchmark.datasets.cards import write_cards
 from benchmark.datasets.exports import export_mcap, export_minari
-from benchmark.datasets.mirror import download
+from benchmark.datasets.mirror import NO_MIRROR, download, get, publish, resolve_base_url
 from benchmark.datasets.spec import (
     CACHE_ENV,
     DATASET_IDS,
-    DEFAULT_BASE_URL,
     DEFAULT_EPISODES,
     URL_ENV,
     DatasetError,
@@ -66,13 +74,35 @@ def _parser() -> argparse.ArgumentParser:
         help="also write metadata.json and README.md into the cards folder (datasets/)",
     )
     b.add_argument("--cards", default=None, help="cards folder (default: the repo's datasets/)")
-    d = sub.add_parser("download", help="download released datasets into the cache")
+    g = sub.add_parser(
+        "get", help="take datasets from the cache, else a configured mirror, else build them"
+    )
+    g.add_argument("id", help="a dataset id or 'all'")
+    g.add_argument(
+        "--from",
+        "--base-url",
+        dest="base_url",
+        default=None,
+        help=f"mirror URL (default: ${URL_ENV}; none: build locally)",
+    )
+    g.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
+    d = sub.add_parser("download", help="download datasets from a mirror into the cache")
     d.add_argument("id", help="a dataset id or 'all'")
-    d.add_argument("--base-url", default=None, help=f"default: ${URL_ENV} or {DEFAULT_BASE_URL}")
+    d.add_argument(
+        "--from",
+        "--base-url",
+        dest="base_url",
+        default=None,
+        help=f"mirror URL (default: ${URL_ENV}; there is no default mirror)",
+    )
     d.add_argument(
         "--retries", type=int_range(0), default=3, help="retries per file, >= 0 (default: 3)"
     )
     d.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
+    pb = sub.add_parser("publish", help="write datasets into a mirror folder for a static server")
+    pb.add_argument("id", help="a dataset id or 'all'")
+    pb.add_argument("--to", required=True, help="the mirror folder (created if absent)")
+    pb.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     v = sub.add_parser("verify", help="recompute checksums and replay every episode")
     v.add_argument("id", help="a dataset id or 'all'")
     v.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
@@ -107,7 +137,8 @@ def _check_id(name: str, allow_all: bool) -> str | None:
 
 
 def main(argv: list[str]) -> int:
-    """``recallgrid datasets list | build | download | verify | export``; returns the exit code."""
+    """``recallgrid datasets list | get | build | download | publish | verify | export``; returns
+    the exit code."""
     args = _parser().parse_args(argv)
     prog = f"recallgrid datasets {args.command}"
     problem = _check_id(args.id, args.command != "export") if hasattr(args, "id") else None
@@ -136,17 +167,43 @@ def _run(args: argparse.Namespace) -> int:
             if args.write_cards:
                 out.print(f"  card: {write_cards(did, args.cache, args.cards)}")
         return 0
-    if args.command == "download":
+    if args.command == "get":
         for did in resolve_ids(args.id):
-            path = download(
-                did, args.base_url, args.cache, args.cards, retries=args.retries, progress=True
-            )
+            out.print(get(did, args.base_url, args.cache, args.cards, progress=True).message)
+        return 0
+    if args.command == "download":
+        url = resolve_base_url(args.base_url)
+        if url is None:
+            return fail(f"recallgrid datasets {args.command}", NO_MIRROR)
+        missing = []
+        for did in resolve_ids(args.id):
+            try:
+                path = download(
+                    did, url, args.cache, args.cards, retries=args.retries, progress=True
+                )
+            except DatasetError as e:
+                if args.id != "all":
+                    raise
+                missing.append(did)
+                err.print(f"[red]missing[/red] {did}: {one_line(str(e))}")
+                continue
             out.print(f"downloaded {did} to {path}")
+        if missing:
+            err.print(
+                f"{len(missing)} of {len(DATASET_IDS)} datasets missing from {url}: "
+                + ", ".join(missing)
+            )
+            return 1
+        return 0
+    if args.command == "publish":
+        for did in resolve_ids(args.id):
+            publish(did, args.to, args.cache, args.cards, progress=True)
+            out.print(f"published {did} to {args.to}")
         return 0
     if args.command == "verify":
         failed = 0
         for did in resolve_ids(args.id):
-            rep = verify(did, args.cache, args.cards)
+            rep = verify(did, args.cache, args.cards, progress=True)
             if rep.ok:
                 out.print(f"[green]ok[/green] {did}: " + "; ".join(rep.checks))
             else:
@@ -157,11 +214,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "export":
         did = parse_id(args.id).id
         if args.format == "minari":
-            mds = export_minari(did, args.cache, force=args.force)
+            mds = export_minari(did, args.cache, force=args.force, progress=True)
             out.print(f"exported {did} to Minari ({mds.total_episodes} episodes)")
         else:
             target = args.output or did.replace("/", "_") + ".mcap"
-            path = export_mcap(did, target, args.cache, force=args.force)
+            path = export_mcap(did, target, args.cache, force=args.force, progress=True)
             out.print(f"exported {did} to {path}")
         return 0
     raise AssertionError(f"unhandled datasets action {args.command!r}")

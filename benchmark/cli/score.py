@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         author=args.author,
         code_url=args.code_url,
         force=args.force,
+        executor=args.executor,
     )
     console.print(format_table(doc))
     if args.out:
@@ -97,6 +98,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--workers", type=int_range(1), default=None, help="worker processes (default: CPUs)"
+    )
+    s.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default=None,
+        help="where map-by-map policies play: local processes or Ray tasks (at $RAY_ADDRESS, "
+        "else a Ray started here) (default: $RECALLGRID_EXECUTOR, else local)",
     )
     s.add_argument(
         "--step-timeout", type=positive_float, default=5.0, help="seconds per action (> 0)"

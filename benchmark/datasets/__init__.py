@@ -11,7 +11,9 @@ plays the map of training seed ``i``. A dataset is ``steps.parquet``, ``episodes
 - :mod:`~benchmark.datasets.cards`: the generated README card of each dataset;
 - :mod:`~benchmark.datasets.loader`: :class:`Dataset`, every observation key at every step;
 - :mod:`~benchmark.datasets.verifier`: checksums and an exact replay on the core;
-- :mod:`~benchmark.datasets.mirror`: download over HTTP, resumed, checked;
+- :mod:`~benchmark.datasets.mirror`: get (cache, mirror or build), download over HTTP (resumed,
+  checked), publish a mirror;
+- :mod:`~benchmark.datasets.progress`: the progress bars;
 - :mod:`~benchmark.datasets.exports`: Minari and MCAP.
 """
 
@@ -21,7 +23,7 @@ from benchmark.datasets.builder import EPISODE_KEYS, STEP_KEYS, PlanPolicy, buil
 from benchmark.datasets.cards import render_card, render_index, write_cards
 from benchmark.datasets.exports import export_mcap, export_minari
 from benchmark.datasets.loader import Dataset, Episode, load
-from benchmark.datasets.mirror import download
+from benchmark.datasets.mirror import Got, download, get, publish
 from benchmark.datasets.spec import (
     CACHE_ENV,
     CARDS_DIR,
@@ -29,6 +31,7 @@ from benchmark.datasets.spec import (
     DEFAULT_EPISODES,
     EVAL_SEED_START,
     FILES,
+    MANIFEST,
     TRAIN_SEEDS,
     URL_ENV,
     DatasetError,
@@ -49,6 +52,7 @@ __all__ = [
     "EPISODE_KEYS",
     "EVAL_SEED_START",
     "FILES",
+    "MANIFEST",
     "STEP_KEYS",
     "TRAIN_SEEDS",
     "URL_ENV",
@@ -56,6 +60,7 @@ __all__ = [
     "DatasetError",
     "DatasetSpec",
     "Episode",
+    "Got",
     "PlanPolicy",
     "VerifyReport",
     "build",
@@ -66,9 +71,11 @@ __all__ = [
     "export_mcap",
     "export_minari",
     "file_sha256",
+    "get",
     "load",
     "parse_id",
     "plan_subgoals",
+    "publish",
     "render_card",
     "render_index",
     "resolve_ids",

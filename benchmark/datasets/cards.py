@@ -10,8 +10,8 @@ from typing import Any
 from benchmark.datasets.spec import (
     CARDS_DIR,
     DATASET_IDS,
-    DEFAULT_BASE_URL,
     EVAL_SEED_START,
+    MANIFEST,
     TRAIN_SEEDS,
     URL_ENV,
     dataset_dir,
@@ -176,12 +176,17 @@ def render_index(cards_dir: Path) -> str:
         "",
         "One dataset per layout and expert, `recallgrid/<layout>/<expert>-v0`, each in "
         "`<layout>/<expert>-v0/` here with its generated card (`README.md`) and `metadata.json`. "
-        "The Parquet files are not committed: `recallgrid datasets build ID|all` makes them "
-        "(deterministically) and `recallgrid datasets download ID|all` fetches the released "
-        f"ones from `{DEFAULT_BASE_URL}` (override with `--base-url` or `${URL_ENV}`), "
-        "checked against the SHA-256 in `metadata.json`. They live in the cache "
-        "(platformdirs user cache dir of `recallgrid`, or `$RECALLGRID_CACHE`) under "
-        "`datasets/<layout>/<expert>-v0/`.",
+        "The Parquet files are not committed. `recallgrid datasets get ID|all` (in Python "
+        "`benchmark.datasets.get(ID)`) takes a dataset from the cache, else downloads it from "
+        f"the mirror you configured (`--from URL` or `${URL_ENV}`), else builds it locally "
+        "(deterministically) and checks it against the content checksums in `metadata.json`, "
+        "and says in one line which it did. `recallgrid datasets download ID|all` only "
+        "downloads, and `build` only builds. There is no default mirror. Datasets live in the "
+        "cache (platformdirs user cache dir of `recallgrid`, or `$RECALLGRID_CACHE`) under "
+        "`datasets/<layout>/<expert>-v0/`, as `steps.parquet`, `episodes.parquet`, "
+        "`metadata.json` and the card `README.md`; read one table with "
+        "`pyarrow.dataset.dataset(folder / 'steps.parquet')` (the folder holds two tables of "
+        "different schemas, and files that are not Parquet).",
         "",
         f"Dataset seeds come from the training range {TRAIN_SEEDS.start:,} .. "
         f"{TRAIN_SEEDS.stop - 1:,}; evaluation sets use seeds from {EVAL_SEED_START:,}.",
@@ -204,6 +209,25 @@ def render_index(cards_dir: Path) -> str:
     lines += [
         "",
         "Regenerate with `recallgrid datasets build all --write-cards` (1,000 episodes each).",
+        "",
+        "## Mirrors",
+        "",
+        "A mirror is one flat folder that any static HTTP server can host (`python -m "
+        "http.server`, nginx, an object store, release assets). "
+        "`recallgrid datasets publish ID|all --to DIR` writes one from the cache (building "
+        "what is missing), and refuses files whose SHA-256 differs from the committed "
+        "`metadata.json`, since downloads refuse them too. It holds:",
+        "",
+        "- each file of each dataset as `recallgrid-<layout>-<expert>-v0-<file>`, for `<file>` "
+        "in `steps.parquet` and `episodes.parquet` (e.g. "
+        "`recallgrid-maze-greedy-v0-steps.parquet`);",
+        f'- `{MANIFEST}`: `{{"format": "recallgrid-datasets-mirror", "version": 1, '
+        '"assets": {<asset name>: {"dataset_id", "file", "bytes", "sha256"}}}`; '
+        "publishing more datasets into the folder adds to it.",
+        "",
+        "Downloads fetch `<URL>/<asset name>` (resumed with HTTP Range requests when a "
+        "transfer drops) and check each file against the SHA-256 of the committed "
+        "`metadata.json`, never against the mirror's manifest: a mirror need not be trusted.",
         "",
     ]
     return "\n".join(lines)

@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from benchmark.constants import NUM_ACTIONS
 from benchmark.core.observation import observation_space
-from benchmark.datasets.mirror import download
+from benchmark.datasets.mirror import get
 from benchmark.datasets.spec import FILES, DatasetError, dataset_dir, layout_of, parse_id
 from benchmark.datasets.store import observations_from_arrow, read_metadata, read_parquet
 from benchmark.maps.layouts import Layout
@@ -135,17 +135,22 @@ def load(
     dataset_id: str,
     cache_dir: str | os.PathLike[str] | None = None,
     *,
-    download_missing: bool = False,
+    fetch: bool = False,
     base_url: str | None = None,
+    download_missing: bool = False,
 ) -> Dataset:
-    """The dataset from the cache (``download_missing=True`` fetches it first if absent).
+    """The dataset from the cache; with ``fetch=True`` (``download_missing`` is its old name)
+    one not there is got first as :func:`benchmark.datasets.get` does (from the configured
+    mirror, else built and checked), saying which on stderr.
 
     Raises ``DatasetError`` naming the file when a file is missing, corrupt or truncated.
     """
     spec = parse_id(dataset_id)
     folder = dataset_dir(spec.id, cache_dir)
-    if download_missing and not (folder / "metadata.json").is_file():
-        download(spec.id, base_url=base_url, cache_dir=cache_dir, progress=True)
+    if (fetch or download_missing) and not (folder / "metadata.json").is_file():
+        import sys
+
+        print(get(spec.id, base_url, cache_dir, progress=True).message, file=sys.stderr)
     meta = read_metadata(folder)
     tables = {}
     for name in FILES:

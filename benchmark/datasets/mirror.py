@@ -1,5 +1,10 @@
-"""Fetching datasets from a mirror over HTTP, resumed with Range requests and checked against
-the committed checksums."""
+"""Getting datasets: from the cache, a mirror over HTTP (resumed with Range requests) or a local
+build, always checked against the committed checksums; and publishing a mirror.
+
+A mirror is a flat folder served by any static HTTP server: each file of a dataset as
+``recallgrid-<layout>-<expert>-v0-<file>`` (:meth:`DatasetSpec.asset_name`) and a
+``manifest.json`` listing every asset with its dataset, file, bytes and SHA-256.
+"""
 
 from __future__ import annotations
 
@@ -9,20 +14,22 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from benchmark.datasets.cards import render_card
 from benchmark.datasets.spec import (
     CARDS_DIR,
-    DEFAULT_BASE_URL,
+    DEFAULT_EPISODES,
     FILES,
+    MANIFEST,
     URL_ENV,
     DatasetError,
     dataset_dir,
     parse_id,
 )
-from benchmark.datasets.store import write_text
+from benchmark.datasets.store import atomic_write, file_mode, file_sha256, write_text
 
 
 class ResumingDownloader:
@@ -87,9 +94,17 @@ class ResumingDownloader:
         )
 
 
-def resolve_base_url(explicit: str | None = None) -> str:
-    """The release URL: ``explicit``, ``$RECALLGRID_DATASETS_URL`` or :data:`DEFAULT_BASE_URL`."""
-    return (explicit or os.environ.get(URL_ENV) or DEFAULT_BASE_URL).rstrip("/")
+def resolve_base_url(explicit: str | None = None) -> str | None:
+    """The mirror's URL: ``explicit``, else ``$RECALLGRID_DATASETS_URL``, else None (there is no
+    default mirror)."""
+    url = explicit or os.environ.get(URL_ENV)
+    return url.rstrip("/") if url else None
+
+
+NO_MIRROR = (
+    f"no dataset mirror configured: pass --from URL or set ${URL_ENV} "
+    "(or `recallgrid datasets get ID` builds it locally)"
+)
 
 
 def reference_metadata(
@@ -125,6 +140,8 @@ def download(
     spec = parse_id(dataset_id)
     meta = reference_metadata(spec.id, cards_dir)
     url = resolve_base_url(base_url)
+    if url is None:
+        raise DatasetError(NO_MIRROR)
     folder = dataset_dir(spec.id, cache_dir)
     folder.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
@@ -153,12 +170,134 @@ def download(
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "metadata.json").unlink(missing_ok=True)
         for name in FILES:
+            os.chmod(staging / name, file_mode())  # pooch's temporary files are 0600
             os.replace(staging / name, folder / name)
         write_text(json.dumps(meta, indent=2) + "\n", folder / "metadata.json")
         write_text(render_card(meta), folder / "README.md")
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return folder
+
+
+@dataclass(frozen=True)
+class Got:
+    """Where :func:`get` found a dataset: ``source`` is ``cache``, ``mirror`` or ``build``."""
+
+    dataset_id: str
+    path: Path
+    source: str
+    detail: str
+
+    @property
+    def message(self) -> str:
+        """One line saying what :func:`get` did."""
+        return {
+            "cache": f"{self.dataset_id}: in the cache at {self.path}",
+            "mirror": f"{self.dataset_id}: downloaded from {self.detail} to {self.path}, "
+            "checked against metadata.json",
+            "build": f"{self.dataset_id}: built locally in {self.path} ({self.detail})",
+        }[self.source]
+
+
+def _cached(folder: Path) -> bool:
+    """A complete dataset in ``folder``: metadata.json and files of the sizes it lists."""
+    try:
+        meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
+        return all(
+            (folder / n).is_file() and (folder / n).stat().st_size == meta["files"][n]["bytes"]
+            for n in FILES
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def get(
+    dataset_id: str,
+    base_url: str | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+    cards_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> Got:
+    """The dataset from the cache, else from the configured mirror (``base_url`` or
+    ``$RECALLGRID_DATASETS_URL``), else built locally and checked against the content checksums
+    of its committed metadata.json. :attr:`Got.message` says which, in one line."""
+    from benchmark.datasets.builder import build
+
+    spec = parse_id(dataset_id)
+    folder = dataset_dir(spec.id, cache_dir)
+    if _cached(folder):
+        return Got(spec.id, folder, "cache", "")
+    url = resolve_base_url(base_url)
+    if url is not None:
+        download(spec.id, url, cache_dir, cards_dir, progress=progress)
+        return Got(spec.id, folder, "mirror", url)
+    ref = reference_metadata(spec.id, cards_dir)
+    build(spec.id, ref.get("total_episodes", DEFAULT_EPISODES), cache_dir, progress=progress)
+    meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
+    differ = [
+        n for n in FILES if meta["files"][n]["content_sha256"] != ref["files"][n]["content_sha256"]
+    ]
+    if differ:
+        raise DatasetError(
+            f"{spec.id}: the local build in {folder} differs from the committed metadata.json in "
+            f"{', '.join(differ)} (content checksum); report it, with `recallgrid --version`"
+        )
+    return Got(spec.id, folder, "build", "content checksums equal those of metadata.json")
+
+
+def publish(
+    dataset_id: str,
+    to: str | os.PathLike[str],
+    cache_dir: str | os.PathLike[str] | None = None,
+    cards_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> Path:
+    """Write a dataset into the mirror folder ``to`` (got first, see :func:`get`) as its assets
+    and an entry of ``manifest.json``; returns the folder.
+
+    Refuses files whose SHA-256 differs from the committed metadata.json: a download would
+    refuse them too.
+    """
+    spec = parse_id(dataset_id)
+    got = get(spec.id, None, cache_dir, cards_dir, progress=progress)
+    ref = reference_metadata(spec.id, cards_dir)
+    out = Path(to)
+    out.mkdir(parents=True, exist_ok=True)
+    entries = {}
+    for name in FILES:
+        src = got.path / name
+        sha = file_sha256(src)
+        if sha != ref["files"][name]["sha256"]:
+            raise DatasetError(
+                f"{src}: SHA-256 {sha} differs from the committed metadata.json "
+                f"({ref['files'][name]['sha256']}); downloads would refuse it, so it is not "
+                "published (was it built with other versions of pyarrow or zstd?)"
+            )
+        asset = spec.asset_name(name)
+        dst = out / asset
+
+        def copy(tmp: Path, src: Path = src) -> None:
+            shutil.copyfile(src, tmp)
+
+        atomic_write(dst, copy)
+        entries[asset] = {
+            "dataset_id": spec.id,
+            "file": name,
+            "bytes": src.stat().st_size,
+            "sha256": sha,
+        }
+    manifest_path = out / MANIFEST
+    manifest: dict[str, Any] = {"format": "recallgrid-datasets-mirror", "version": 1, "assets": {}}
+    if manifest_path.is_file():
+        try:
+            old = json.loads(manifest_path.read_text(encoding="utf-8"))
+            manifest["assets"].update(old.get("assets", {}))
+        except ValueError as e:
+            raise DatasetError(f"{manifest_path}: not valid JSON: {e}") from e
+    manifest["assets"].update(entries)
+    manifest["assets"] = dict(sorted(manifest["assets"].items()))
+    write_text(json.dumps(manifest, indent=2) + "\n", manifest_path)
+    return out
 
 
 def _bar_bytes(bar: _ByteProgress, task: int, done: int, total: int | None) -> None:

@@ -29,8 +29,9 @@ PLAN_THREADS = 1
 FILES = ("steps.parquet", "episodes.parquet")
 CACHE_ENV = "RECALLGRID_CACHE"
 URL_ENV = "RECALLGRID_DATASETS_URL"
-# Release assets are flat: <base>/recallgrid-<layout>-<expert>-v0-<file>.
-DEFAULT_BASE_URL = "https://github.com/recallgrid/recallgrid/releases/download/datasets-v0"
+# There is no default mirror: a mirror is flat, <base>/recallgrid-<layout>-<expert>-v0-<file>,
+# beside a manifest of every asset's size and SHA-256 (see benchmark.datasets.mirror).
+MANIFEST = "manifest.json"
 # The committed cards and manifests: datasets/ in a checkout, benchmark.dataset_cards in a wheel.
 CARDS_DIR = Path(str(importlib.resources.files("benchmark.dataset_cards")))
 PARQUET_COMPRESSION = "zstd"

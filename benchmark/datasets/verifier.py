@@ -15,6 +15,7 @@ from benchmark.core.observation import OBS_KEYS, observe
 from benchmark.core.rules import State
 from benchmark.datasets.builder import PlanPolicy, greedy_policy, plan_subgoals
 from benchmark.datasets.loader import Dataset, load
+from benchmark.datasets.progress import Progress
 from benchmark.datasets.spec import CARDS_DIR, DatasetError, parse_id
 from benchmark.datasets.store import content_checksum, file_sha256
 from benchmark.experts import optimal_plan
@@ -62,8 +63,20 @@ def verify(
     dataset_id: str,
     cache_dir: str | os.PathLike[str] | None = None,
     cards_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
 ) -> VerifyReport:
-    """Recompute every checksum and replay every episode; report what differs."""
+    """Recompute every checksum and replay every episode; report what differs (``progress``:
+    a bar over the checks)."""
+    with Progress(f"verifying {parse_id(dataset_id).id}", 4, progress) as bar:
+        return _verify(dataset_id, cache_dir, cards_dir, bar)
+
+
+def _verify(
+    dataset_id: str,
+    cache_dir: str | os.PathLike[str] | None,
+    cards_dir: str | os.PathLike[str] | None,
+    bar: Progress,
+) -> VerifyReport:
     spec = parse_id(dataset_id)
     rep = VerifyReport(spec.id)
     try:
@@ -90,6 +103,7 @@ def verify(
         if table.num_rows != f["rows"]:
             rep.problems.append(f"{path}: {table.num_rows} rows, metadata.json says {f['rows']}")
         rep.checks.append(f"{name}: SHA-256, content checksum, {table.num_rows} rows")
+        bar.advance()
     if ref is not None:
         rep.checks.append(f"content checksums equal those of {ref_path}")
     steps = ds.step_arrays()
@@ -110,6 +124,7 @@ def verify(
     fin = observe(r.final)
     for k in OBS_KEYS:
         same[f"final_observation.{k}"] = np.array_equal(fin[k], final[k])
+    bar.advance()
     bad = [k for k, v in same.items() if not v]
     if bad:
         rep.problems.append(f"replay differs from the stored episodes in: {', '.join(bad)}")
@@ -119,5 +134,6 @@ def verify(
         rep.problems.append(f"the {ds.metadata['expert']} expert does not play the stored actions")
     elif not np.array_equal(subgoals, steps["subgoal"]):
         rep.problems.append(f"the {ds.metadata['expert']} expert reports other subgoals")
+    bar.advance()
     rep.checks.append(f"replayed {len(ds)} episodes ({ds.steps.num_rows} steps) exactly")
     return rep

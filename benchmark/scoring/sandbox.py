@@ -289,25 +289,26 @@ class PolicyProcess:
             raise self._fail("error", f"protocol: reply of kind {kind} to {what}")
         return kind, a, b, text
 
+    def _ask(self, data: bytes, timeout: float, what: str, expect: int) -> tuple[int, int]:
+        """One request and its reply's two int64 fields; an exception the policy raised comes
+        back as ``error`` with the method's name."""
+        try:
+            _, a, b, _ = self._call(data, timeout, what, expect)
+        except PolicyFailure as e:
+            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
+                raise PolicyFailure("error", f"{what} raised:\n{e}") from None
+            raise
+        return a, b
+
     def reset(self, observation: dict, timeout: float) -> None:
         """Start an episode with its first observation."""
         data = wire.encode_observation(observation, self._dtype)
-        try:
-            self._call(wire.request(wire.RESET, data), timeout, "reset", wire.DONE)
-        except PolicyFailure as e:
-            if e.status == "error" and not str(e).startswith("the policy"):
-                raise PolicyFailure("error", f"reset raised:\n{e}") from None
-            raise
+        self._ask(wire.request(wire.RESET, data), timeout, "reset", wire.DONE)
 
     def act(self, observation: dict, timeout: float) -> tuple[int, int]:
         """The policy's action (0-4) and subgoal for one observation, validated."""
         data = wire.request(wire.ACT, wire.encode_observation(observation, self._dtype))
-        try:
-            _, a, b, _ = self._call(data, timeout, "act", wire.ACTION)
-        except PolicyFailure as e:
-            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
-                raise PolicyFailure("error", f"act raised:\n{e}") from None
-            raise
+        a, b = self._ask(data, timeout, "act", wire.ACTION)
         if not 0 <= a < NUM_ACTIONS:
             raise PolicyFailure("invalid", f"invalid action {a}: expected 0-{NUM_ACTIONS - 1}")
         if not (b in (SUBGOAL_NONE, -1) or 0 <= b < self.num_items):
@@ -319,23 +320,13 @@ class PolicyProcess:
     def reset_batch(self, observations: dict, timeout: float) -> None:
         """Start ``B`` episodes of a lockstep run with their first observations."""
         data = wire.request(wire.RESET_BATCH, wire.encode_batch(observations, self._dtype))
-        try:
-            self._call(data, timeout, "reset_batch", wire.DONE)
-        except PolicyFailure as e:
-            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
-                raise PolicyFailure("error", f"reset_batch raised:\n{e}") from None
-            raise
+        self._ask(data, timeout, "reset_batch", wire.DONE)
 
     def act_batch(self, observations: dict, timeout: float) -> tuple[np.ndarray, np.ndarray]:
         """The policy's (B,) actions and subgoals for a batch; rows outside the valid ranges
         are left for the caller to reject (:func:`invalid_rows`)."""
         data = wire.request(wire.ACT_BATCH, wire.encode_batch(observations, self._dtype))
-        try:
-            _, b, _, _ = self._call(data, timeout, "act_batch", wire.ACTIONS)
-        except PolicyFailure as e:
-            if e.status == "error" and not str(e).startswith(("the policy", "protocol")):
-                raise PolicyFailure("error", f"act_batch raised:\n{e}") from None
-            raise
+        b, _ = self._ask(data, timeout, "act_batch", wire.ACTIONS)
         values = np.frombuffer(self._body, "<i8")
         n = len(observations["position"])
         if b != n:

@@ -67,6 +67,7 @@ def score(
     author: str | None = None,
     code_url: str | None = None,
     force: bool = False,
+    executor: str | None = None,
 ) -> dict[str, Any]:
     """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
 
@@ -88,6 +89,9 @@ def score(
     ``evalset="fresh"`` plays maps drawn now from a secret: ``OUT/commitment.json`` holds its
     SHA-256 before the first episode, and the summary reveals the secret after the last, so
     that anyone can regenerate the maps and re-check every score (``recallgrid verify OUT``).
+
+    ``executor`` names the backend that plays map-by-map policies (``local`` or ``ray``; None:
+    ``$RECALLGRID_EXECUTOR``, else local); the results are the same with either.
     """
     layouts = list(LAYOUT_NAMES) if layout == "all" else [layout]
     for lay in layouts:
@@ -134,12 +138,12 @@ def score(
     if runner is not None and not (runner.batched and batch):
         runner.close()  # per-map play: each worker starts its own
         runner = None
-    executor = get_executor(workers)
+    pool = get_executor(workers, executor)
     results = []
     try:
         for lay in layouts:
             logs = _run_layout(
-                executor,
+                pool,
                 plans[lay],
                 evalsets[lay],
                 rec_dir,
@@ -155,7 +159,7 @@ def score(
     finally:
         if runner is not None:
             runner.close()
-        executor.close()
+        pool.close()
         close_runners()  # the serial executor's, kept in this process
     doc = {
         "policy": policy,
