@@ -157,6 +157,8 @@ BAD_INPUT = [
     (["datasets", "download", GREEDY_DS, "--retries", "-1"], ["--retries", "at least 0"]),
     (["datasets", "verify", "recallgrid/mze/optimal-v0"], ["id", "did you mean"]),
     (["datasets", "export", GREEDY_DS], ["--format"]),
+    (["datasets", "get", "recallgrid/moon/greedy-v0"], ["recallgrid/moon/greedy-v0"]),
+    (["datasets", "publish", GREEDY_DS], ["--to"]),
     (["datasets", "export", GREEDY_DS, "--format", "mcp"], ["--format", "did you mean 'mcap'"]),
     (["datasets", "export", "all", "--format", "mcap"], ["id", "'all'"]),
     (
@@ -206,7 +208,7 @@ def test_cli__every_subcommand_is_walked():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) | set(OWN_PARSERS) <= walked
     actions = {a[1] for a, _ in BAD_INPUT if a[:1] == ["datasets"] and len(a) > 1}
-    assert {"list", "build", "download", "verify", "export"} - {"list"} <= actions
+    assert {"list", "build", "download", "verify", "export", "get", "publish"} - {"list"} <= actions
 
 
 def test_cli__version():
