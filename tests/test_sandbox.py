@@ -51,10 +51,10 @@ def workers_left() -> list[str]:
     return left
 
 
-def run(factory: str, tmp_path: Path, episodes: int = 2, **kw) -> dict:
+def run(factory: str, tmp_path: Path, episodes: int = 2, file: str = HOSTILE, **kw) -> dict:
     out = tmp_path / factory
     doc = score(
-        f"{HOSTILE}:{factory}",
+        f"{file}:{factory}",
         "cross",
         out=out,
         episodes=episodes,
@@ -240,35 +240,16 @@ BATCHED = str(Path(__file__).parent / "policies" / "batched.py")
 
 
 def test_lockstep__a_failing_batch_call_fails_every_live_episode(tmp_path: Path):
-    doc = score(
-        f"{BATCHED}:raises_at_step_3",
-        "cross",
-        episodes=5,
-        workers=1,
-        record=False,
-        quiet=True,
-        limits=FAST,
-        out=tmp_path,
-    )
-    s = doc["layouts"]["cross"]
+    s = run("raises_at_step_3", tmp_path, episodes=5, file=BATCHED)
     assert s["statuses"]["error"] == 5
     import pyarrow.parquet as pq
 
-    rows = pq.read_table(tmp_path / "episodes.parquet").to_pylist()
+    rows = pq.read_table(tmp_path / "raises_at_step_3" / "episodes.parquet").to_pylist()
     assert all("every live map" in r["message"] and r["steps"] == 3 for r in rows)
 
 
 def test_lockstep__an_invalid_row_fails_that_episode_only(tmp_path: Path):
-    doc = score(
-        f"{BATCHED}:bad_row_0",
-        "cross",
-        episodes=5,
-        workers=1,
-        record=False,
-        quiet=True,
-        limits=FAST,
-    )
-    s = doc["layouts"]["cross"]["statuses"]
+    s = run("bad_row_0", tmp_path, episodes=5, file=BATCHED)["statuses"]
     assert s["invalid"] == 1 and s["ok"] == 4
 
 

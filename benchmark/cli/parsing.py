@@ -70,26 +70,31 @@ def int_range(lo: int, hi: int | None = None) -> Callable[[str], int]:
     return parse
 
 
-def positive_float(text: str) -> float:
-    """An argparse ``type``: a finite number above 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < v < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
+def float_above(lo: float, inclusive: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number above ``lo`` (or at least ``lo``)."""
+    want = (
+        f"a number at least {lo:g}"
+        if inclusive
+        else "a positive number"
+        if lo == 0
+        else f"a number above {lo:g}"
+    )
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not ((v >= lo) if inclusive else (v > lo)) or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be {want}, got {text}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
 
 
-def non_negative_float(text: str) -> float:
-    """An argparse ``type``: a finite number at least 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 <= v < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a number at least 0, got {text}")
-    return v
+positive_float = float_above(0.0)
+non_negative_float = float_above(0.0, inclusive=True)
 
 
 def existing_file(text: str) -> Path:
