@@ -7,6 +7,7 @@ import ast
 import importlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,3 +143,44 @@ print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def test_policy_side__imports_no_compiled_core_scorer_or_recording(tmp_path: Path):
+    """A policy's process (the worker, a submission loaded from a file, the wire format) loads
+    neither numba, the scorer, the recorders, nor pyarrow: a trivial policy starts in the time
+    of numpy and gymnasium."""
+    import subprocess
+    import sys
+
+    policy = tmp_path / "trivial.py"
+    policy.write_text("class P:\n    def __init__(self, layout):\n        pass\n    def reset(self, obs):\n        pass\n    def act(self, obs):\n"
+                      "        return 0\n")  # fmt: skip
+    code = f"""
+import sys
+import benchmark.policies.worker
+from benchmark.maps import load_layout
+from benchmark.policies.submission import load_policy
+from benchmark.core.interface import record_dtype, check_action
+load_policy({str(policy) + ":P"!r}, load_layout("cross")).act(None)
+record_dtype(load_layout("cross"))
+heavy = [m for m in sys.modules if m.split(".")[0] in ("numba", "pyarrow", "torch")
+         or m.startswith(("benchmark.scoring", "benchmark.recording", "benchmark.datasets"))]
+print(heavy)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", (out.stdout, out.stderr[-2000:])
+
+
+def test_interface__record_matches_the_observation_space():
+    """The numba-free record layout has the keys, dtypes and shapes of the gymnasium space."""
+    from benchmark.core.interface import OBS_KEYS, observation_fields
+    from benchmark.core.observation import observation_space
+    from benchmark.maps import LAYOUT_NAMES, load_layout
+
+    for name in LAYOUT_NAMES:
+        layout = load_layout(name)
+        space = observation_space(layout)
+        assert set(space.spaces) == set(OBS_KEYS)
+        fields = observation_fields(layout)
+        for k in OBS_KEYS:
+            assert fields[k] == (np.dtype(space[k].dtype), space[k].shape), (name, k)

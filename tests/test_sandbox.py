@@ -157,7 +157,7 @@ def test_sandbox__policy_failure_survives_pickling():
 
 
 def test_sandbox__wire_frames_round_trip_and_cap_text():
-    from benchmark.core.observation import record_dtype
+    from benchmark.core.interface import record_dtype
     from benchmark.envs import RecallGridEnv
 
     env = RecallGridEnv("maze")

@@ -15,23 +15,9 @@ import numpy as np
 from gymnasium import spaces
 
 from benchmark.constants import MAX_ITEMS, NUM_TYPES, VALUE_LIMIT
+from benchmark.core.interface import OBS_KEYS, record_dtype
 from benchmark.core.rules import State
 from benchmark.maps.layouts import Layout
-
-OBS_KEYS = (
-    "position",
-    "start",
-    "walls",
-    "item_positions",
-    "item_types",
-    "items_present",
-    "known_types",
-    "known_values",
-    "history",
-    "inventory",
-    "goal",
-    "steps",
-)
 
 
 def observation_space(layout: Layout) -> spaces.Dict:
@@ -97,17 +83,6 @@ def observe(state: State, index: np.ndarray | slice | int | None = None) -> dict
         "goal": goal,
         "steps": state.steps[sl, None].copy(),  # int64, (..., 1)
     }
-
-
-def record_dtype(layout: Layout) -> np.dtype:
-    """One observation as a C record: the 8-byte fields first, so that every field is aligned.
-
-    The single env keeps its observation in one such record, and the scorer sends observations
-    to a policy's process as its bytes (:mod:`benchmark.policies.wire`)."""
-    space = observation_space(layout)
-    fields = [(k, np.dtype(space[k].dtype), space[k].shape) for k in OBS_KEYS]
-    fields.sort(key=lambda f: -f[1].itemsize)  # stable: OBS_KEYS order within a size
-    return np.dtype(fields)
 
 
 class SlotObserver:

@@ -1,11 +1,34 @@
 """The gymnasium face: the single env, the vector env over the batched core, their ids, and
-rendering (text and RGB)."""
+rendering (text and RGB).
+
+The envs load on first use: registering the ids (on ``import benchmark``) needs gymnasium and
+the layouts only, not the compiled core.
+"""
 
 from __future__ import annotations
 
-from benchmark.envs.env import RecallGridEnv, check_action
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs
-from benchmark.envs.vector import RecallGridVectorEnv
+
+if TYPE_CHECKING:
+    from benchmark.core.interface import check_action
+    from benchmark.envs.env import RecallGridEnv
+    from benchmark.envs.vector import RecallGridVectorEnv
+
+_HOME = {
+    "RecallGridEnv": "benchmark.envs.env",
+    "RecallGridVectorEnv": "benchmark.envs.vector",
+    "check_action": "benchmark.core.interface",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_HOME[name]), name)
+
 
 __all__ = [
     "ENV_LAYOUTS",

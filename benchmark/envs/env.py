@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from benchmark.constants import ITEM_TYPES, NUM_ACTIONS
+from benchmark.core.interface import check_action
 from benchmark.core.observation import SlotObserver, observation_space
 from benchmark.core.rules import SEED_LIMIT, State, reset_slots, single_state, single_stepper
 from benchmark.envs.render import render_ansi, render_rgb
@@ -23,22 +24,6 @@ _SLOT_0 = (0,)
 
 class ResetNeeded(gym.error.ResetNeeded, RuntimeError):
     """``step()`` or ``render()`` before ``reset()``: the env enforces the order itself."""
-
-
-def check_action(action: Any) -> int:
-    """``action`` as an int in 0-4, or ``ValueError`` saying what was wrong with it."""
-    if (type(action) is int or type(action) is np.int64) and 0 <= action < NUM_ACTIONS:
-        return int(action)
-    if isinstance(action, bool | np.bool_) or action is None:
-        raise ValueError(f"invalid action {action!r}: expected an integer in 0-{NUM_ACTIONS - 1}")
-    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
-        action = action.item()
-    if not isinstance(action, int | np.integer) or not 0 <= action < NUM_ACTIONS:
-        raise ValueError(
-            f"invalid action {action!r} of type {type(action).__name__}: "
-            f"expected an integer in 0-{NUM_ACTIONS - 1}"
-        )
-    return int(action)
 
 
 class RecallGridEnv(gym.Env):

@@ -16,7 +16,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from benchmark.constants import VALUE_LIMIT, VALUE_QUANTUM
@@ -87,8 +86,11 @@ def process_values(
     ``n_jumps`` and the standard normals ``z`` of their sizes. Clipped to ``VALUE_LIMIT`` and
     quantised. The only place the formulas are written: the map generator and
     :func:`sample_sequence` call it, and a row is the same to the bit whatever rows share its
-    call. The arithmetic is compiled, except ``exp``, which stays numpy's, so that every value is
+    call. The arithmetic is compiled (:mod:`.value_kernels`, loaded on first use, so that
+    reading a layout needs no numba), except ``exp``, which stays numpy's, so that every value is
     the one the formulas give in numpy."""
+    from benchmark.maps.value_kernels import values_after_exp, values_before_exp
+
     rows, length = eps.shape
     if n_jumps is None or z is None:
         n_jumps, z = np.zeros((rows, length), np.int64), np.zeros((rows, length))
@@ -96,53 +98,11 @@ def process_values(
     mult = processes.multiplicative[which]
     logs = np.empty((int(mult.sum()), length))
     p = processes
-    _values_before_exp(which, level, p.sigma, p.drift, p.cumulative, p.multiplicative,
-                       p.jump_mu, p.jump_sigma, eps, n_jumps, z, x, logs)  # fmt: skip
+    values_before_exp(which, level, p.sigma, p.drift, p.cumulative, p.multiplicative,
+                      p.jump_mu, p.jump_sigma, eps, n_jumps, z, x, logs)  # fmt: skip
     # The constants go in as arguments: a cached kernel would keep the values of globals.
-    _values_after_exp(which, level, p.multiplicative, np.exp(logs), VALUE_LIMIT, VALUE_QUANTUM, x)
+    values_after_exp(which, level, p.multiplicative, np.exp(logs), VALUE_LIMIT, VALUE_QUANTUM, x)
     return x
-
-
-@numba.njit(cache=True)
-def _values_before_exp(
-    which, level, sigma, drift, cumulative, multiplicative, jump_mu, jump_sigma, eps, n_jumps, z,
-    x, logs,
-):  # fmt: skip
-    # The normal processes' values go to x; the log-values of gbm and merton rows, in row order,
-    # to logs. Each operation in the order the formulas give it, with no fused multiply-adds.
-    m = 0
-    for r in range(eps.shape[0]):
-        p = which[r]
-        acc = 0.0
-        for k in range(eps.shape[1]):
-            inc = sigma[p] * eps[r, k]
-            if multiplicative[p]:
-                # log(x_k / x_{k-1}) = mu - sigma^2/2 + sigma eps + sum of N ~ N(mu_J, sigma_J):
-                # that sum is N(N mu_J, sqrt(N) sigma_J), and exactly 0 without jumps.
-                n = n_jumps[r, k]
-                g = (drift[p] + inc) + (n * jump_mu + (np.sqrt(n) * jump_sigma) * z[r, k])
-                acc = g if k == 0 else acc + g
-                logs[m, k] = acc
-            elif cumulative[p]:
-                acc = inc if k == 0 else acc + inc
-                x[r, k] = level[r] + acc
-            else:
-                x[r, k] = level[r] + inc
-        if multiplicative[p]:
-            m += 1
-
-
-@numba.njit(cache=True)
-def _values_after_exp(which, level, multiplicative, exp_logs, limit, quantum, x):
-    m = 0
-    for r in range(x.shape[0]):
-        if multiplicative[which[r]]:
-            for k in range(x.shape[1]):
-                x[r, k] = level[r] * exp_logs[m, k]
-            m += 1
-        for k in range(x.shape[1]):
-            v = min(max(x[r, k], -limit), limit)
-            x[r, k] = np.rint(v * quantum) / quantum  # quantise()
 
 
 def sample_sequence(

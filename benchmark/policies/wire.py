@@ -20,7 +20,7 @@ import struct
 
 import numpy as np
 
-from benchmark.core.observation import OBS_KEYS
+from benchmark.core.interface import OBS_KEYS
 
 # Scorer -> policy
 LOAD, RESET, ACT, CLOSE, RESET_BATCH, ACT_BATCH = 1, 2, 3, 4, 5, 6

@@ -72,8 +72,7 @@ def _batch_reply(policy: Any, observations: dict, subgoals: bool) -> bytes:
 
 def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = None) -> None:
     """Load the submission for ``layout_name`` and answer frames until CLOSE or EOF."""
-    from benchmark.core.observation import record_dtype
-    from benchmark.envs.env import check_action
+    from benchmark.core.interface import check_action, record_dtype
     from benchmark.maps.layouts import load_layout
     from benchmark.policies.protocol import has_subgoals
     from benchmark.policies.submission import SubmissionError, load_policy

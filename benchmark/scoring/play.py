@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.core.interface import check_action
 from benchmark.core.observation import observe
 from benchmark.core.rules import init_state, step
-from benchmark.envs.env import RecallGridEnv, check_action
+from benchmark.envs.env import RecallGridEnv
 from benchmark.policies.submission import is_privileged, load_policy
 from benchmark.recording.episode import EpisodeLog
 from benchmark.scoring.evalsets import EvalSet, fresh_evalset, load_evalset
