@@ -4,10 +4,13 @@
    the kernel sandbox and with a plain process (``--no-sandbox``); the time from starting a
    policy process to its first action, sandboxed and bare. Targets: at most 1.2x slower; at most
    0.5 s more to the first action.
-2. Lockstep play of batched policies (issue #13): policy steps per second of ``random`` on the
-   160 Cross maps, lockstep against map by map; one committed checkpoint on its layout's 160
-   maps, wall time including start-up, lockstep against map by map. Targets: at least 200,000
-   steps/s; at most 3 s for a checkpoint.
+2. Play through the sandbox (issue #13), one policy process, its start excluded: policy steps
+   per second of the built-in ``random`` on the 160 Cross maps in lockstep (``act_batch``, one
+   frame a step for every map) and map by map (``act``, one round trip a step). Targets: at
+   least 200,000 and 20,000 steps/s.
+3. Whole runs (issue #13), start-up included: ``random`` on the 160 Cross maps and one
+   committed checkpoint on its layout's 160 maps, lockstep against map by map (2 workers).
+   Target: at most 3 s for a checkpoint.
 
 Wall times are best of ``--repeats``, alternating the sides.
 
@@ -23,6 +26,8 @@ from pathlib import Path
 
 from benchmark.envs import RecallGridEnv
 from benchmark.scoring import Limits, score
+from benchmark.scoring.evalsets import load_evalset
+from benchmark.scoring.play import Chunk, play_episode, play_lockstep
 from benchmark.scoring.sandbox import PolicyProcess
 
 CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "cross" / "cql" / "seed0")
@@ -43,6 +48,27 @@ def play_time(policy: str, layout: str, batch: bool) -> tuple[float, int]:
     doc = score(policy, layout, workers=2, record=False, quiet=True, batch=batch)
     s = doc["layouts"][layout]
     return time.perf_counter() - t, round(s["mean_steps"] * s["episodes"])
+
+
+def sandboxed_play(policy: str, layout: str, batch: bool) -> float:
+    """Policy steps per second of playing a layout's 160 maps through one sandboxed policy
+    process, its start excluded."""
+    evalset = load_evalset(layout)
+    chunk = Chunk(policy, layout, (), Limits(), keep_observations=False)
+    runner = PolicyProcess(policy, layout, Limits(), True, None)
+    env = RecallGridEnv(evalset.layout)
+    indices = list(range(len(evalset.maps)))
+    try:
+        t = time.perf_counter()
+        if batch:
+            logs = play_lockstep(runner, evalset, indices, chunk)
+        else:
+            logs = [play_episode(env, runner, evalset, i, chunk) for i in indices]
+        dt = time.perf_counter() - t
+    finally:
+        runner.close()
+    assert all(log.status == "ok" for log in logs), {log.status for log in logs}
+    return sum(len(log.actions) for log in logs) / dt
 
 
 def first_action(sandbox: bool, spec: str = "greedy", args: dict | None = None) -> float:
@@ -98,6 +124,14 @@ def main() -> None:
     if sb3 is not None:
         t_sb3 = statistics.median(first_action(True, *sb3) for _ in range(3))
         print(f"  SB3 PPO submission (examples/sb3_ppo.py), sandbox   {t_sb3:6.3f} s (median of 3)")
+    rates = {
+        b: max(sandboxed_play("random", "cross", b) for _ in range(args.repeats)) for b in (1, 0)
+    }
+    print(
+        f"random on the 160 cross maps, one sandboxed process, play only (best of {args.repeats})"
+    )
+    print(f"  lockstep     {rates[1]:10,.0f} policy steps/s (target >= 200,000)")
+    print(f"  map by map   {rates[0]:10,.0f} policy steps/s (target >= 20,000)")
     for policy, layout in (("random", "cross"), (CHECKPOINT, "cross")):
         best: dict[bool, tuple[float, int]] = {}
         for _ in range(args.repeats):

@@ -8,8 +8,8 @@
 
 ``train`` skips a run whose checkpoint is complete with the same config, and resumes one that
 was stopped; runs spread over local processes through ``benchmark.executor`` (one per core),
-or over Ray tasks with ``--executor ray`` (checkpoints are played in lockstep in the scorer's
-process, so scoring them does not use it).
+or over Ray tasks with ``--executor ray``; ``score`` and ``check`` spread the checkpoints the
+same way (one task each: a checkpoint plays in lockstep in its task's process).
 ``score`` re-scores the committed checkpoints from a fresh clone; each run is equivalent to
 ``recallgrid score checkpoints/<layout>/<method>/seed<S> --layout <layout> --no-record``, and
 each training run to ``recallgrid train <method> --layout <layout> --seed <S>`` (RL²:
@@ -24,6 +24,7 @@ import json
 import os
 import statistics
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from rich.console import Console
@@ -73,17 +74,25 @@ def _done(cfg: Config) -> bool:
     return bool(config["training"]["complete"]) and config["train"] == cfg.to_dict()
 
 
-def _train(cfg: Config) -> tuple[str, float]:
+def _train(task: tuple[str, Config]) -> tuple[str, float]:
+    """One run, in the folder the sweep was started from (a Ray worker's own working directory
+    is where its node's Ray was started); a stopped run (a worker that died) is resumed."""
     from baselines.rl2 import RL2Trainer
     from baselines.train import Trainer
 
-    cfg.resume = (cfg.folder / "resume.json").is_file()
-    if isinstance(cfg, RL2Config):
-        RL2Trainer(cfg, progress=False).run()
-    else:
-        Trainer(cfg, progress=False).run()
-    cfg.resume = False
-    seconds = json.loads((cfg.folder / "config.json").read_text())["training"]["seconds"]
+    root, cfg = task
+    here = os.getcwd()
+    os.chdir(root)
+    try:
+        cfg.resume = (cfg.folder / "resume.json").is_file()
+        if isinstance(cfg, RL2Config):
+            RL2Trainer(cfg, progress=False).run()
+        else:
+            Trainer(cfg, progress=False).run()
+        cfg.resume = False
+        seconds = json.loads((cfg.folder / "config.json").read_text())["training"]["seconds"]
+    finally:
+        os.chdir(here)
     return str(cfg.folder), float(seconds)
 
 
@@ -92,25 +101,39 @@ def train(cfgs: list[Config], workers: int | None, backend: str | None = None) -
     print(f"{len(cfgs) - len(todo)} of {len(cfgs)} runs already complete; training {len(todo)}")
     executor = get_executor(workers, backend)
     try:
-        for folder, seconds in executor.map(_train, todo, desc="training"):
+        tasks = [(os.getcwd(), c) for c in todo]
+        for folder, seconds in executor.map(_train, tasks, desc="training"):
             print(f"{folder}: {seconds:.1f} s")
     finally:
         executor.close()
 
 
-def rescore(cfg: Config, workers: int | None, backend: str | None) -> dict:
-    """A committed checkpoint scored on its layout's evaluation set, no recordings."""
+def _rescore(task: tuple[str, Config]) -> dict:
+    """A committed checkpoint scored on its layout's evaluation set, no recordings, in this
+    worker (its lockstep play and its policy process), from the folder the sweep started in."""
     from benchmark.scoring import score
 
-    return score(
-        str(cfg.folder), cfg.layout, workers=workers, record=False, quiet=True, executor=backend
-    )
+    root, cfg = task
+    here = os.getcwd()
+    os.chdir(root)
+    try:
+        return score(str(cfg.folder), cfg.layout, workers=1, record=False, quiet=True)
+    finally:
+        os.chdir(here)
+
+
+def rescored(cfgs: list[Config], workers: int | None, backend: str | None) -> Iterator[dict]:
+    """Each checkpoint's score document, in order: one task each, spread over the executor
+    (a checkpoint plays in lockstep in one process, beside its policy's process)."""
+    executor = get_executor(workers, backend)
+    try:
+        yield from executor.map(_rescore, [(os.getcwd(), c) for c in cfgs])
+    finally:
+        executor.close()
 
 
 def score_all(cfgs: list[Config], workers: int | None, backend: str | None = None) -> None:
-
-    for cfg in cfgs:
-        doc = rescore(cfg, workers, backend)
+    for cfg, doc in zip(cfgs, rescored(cfgs, workers, backend), strict=True):
         training = json.loads((cfg.folder / "config.json").read_text())["training"]
         doc |= {
             "method": label_of(cfg),
@@ -138,9 +161,8 @@ def check_all(cfgs: list[Config], workers: int | None, backend: str | None = Non
     bad, t0 = 0, time.perf_counter()
     with Progress(transient=True) as bar:
         task = bar.add_task("re-scoring the committed checkpoints", total=len(cfgs))
-        for cfg in cfgs:
+        for cfg, doc in zip(cfgs, rescored(cfgs, workers, backend), strict=True):
             committed = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
-            doc = rescore(cfg, workers, backend)
             want = json.loads(committed.read_text())["layouts"][cfg.layout]
             got = json.loads(json.dumps(doc["layouts"][cfg.layout]))
             diff = [k for k in sorted(set(want) | set(got)) if want.get(k) != got.get(k)]

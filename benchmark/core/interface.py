@@ -1,5 +1,6 @@
 """The agent's side of the core in plain numpy: the observation keys, one observation as a C
-record, and the check of an action; what a policy's process needs, without numba or gymnasium.
+record, the check of an action and a policy's own seed; what a policy's process needs, without
+numba or gymnasium.
 
 :func:`benchmark.core.observation.observation_space` gives the same keys, dtypes and shapes as a
 gymnasium space (a test holds the two together).
@@ -7,6 +8,7 @@ gymnasium space (a test holds the two together).
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
 
 import numpy as np
@@ -77,4 +79,18 @@ def check_action(action: Any) -> int:
     return int(action)
 
 
-__all__ = ["OBS_KEYS", "check_action", "observation_fields", "record_dtype"]
+def observation_seed(observation: dict[str, np.ndarray]) -> int:
+    """A 63-bit seed for a policy's own randomness, from the first observation of an episode.
+
+    The same map gives the same seed on any machine, and no map identity is needed: built-in
+    policies that draw random numbers (random, belief) seed themselves with it, so that their
+    scores are reproducible though the scorer tells no policy which map it plays.
+    """
+    h = hashlib.blake2b(digest_size=8)
+    for key in ("history", "position", "item_positions", "item_types"):
+        v = np.asarray(observation[key])
+        h.update(np.ascontiguousarray(v, v.dtype.newbyteorder("<")).tobytes())
+    return int.from_bytes(h.digest(), "little") >> 1
+
+
+__all__ = ["OBS_KEYS", "check_action", "observation_fields", "observation_seed", "record_dtype"]

@@ -8,7 +8,6 @@ observations through :func:`observe`.
 from __future__ import annotations
 
 import functools
-import hashlib
 import operator
 
 import numpy as np
@@ -149,17 +148,3 @@ class SlotObserver:
             "goal": goal,
             "steps": steps,
         }
-
-
-def observation_seed(observation: dict[str, np.ndarray]) -> int:
-    """A 63-bit seed for a policy's own randomness, from the first observation of an episode.
-
-    The same map gives the same seed on any machine, and no map identity is needed: built-in
-    policies that draw random numbers (random, belief) seed themselves with it, so that their
-    scores are reproducible though the scorer tells no policy which map it plays.
-    """
-    h = hashlib.blake2b(digest_size=8)
-    for key in ("history", "position", "item_positions", "item_types"):
-        v = np.asarray(observation[key])
-        h.update(np.ascontiguousarray(v, v.dtype.newbyteorder("<")).tobytes())
-    return int.from_bytes(h.digest(), "little") >> 1

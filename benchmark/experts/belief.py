@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from benchmark.constants import NUM_TYPES, SUBGOAL_NONE, SUBGOAL_RECALL
-from benchmark.core.observation import observation_seed
+from benchmark.core.interface import observation_seed
 from benchmark.experts.beliefs import Prediction, predict, sample_scenarios
 from benchmark.maps.layouts import Layout
 

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from benchmark.constants import NUM_ACTIONS, SUBGOAL_NONE
-from benchmark.core.observation import observation_seed
+from benchmark.core.interface import observation_seed
 from benchmark.maps.layouts import Layout
 
 

@@ -35,6 +35,14 @@ READY_SUBGOALS, READY_PRIVILEGED, READY_BATCHED = 1, 2, 4  # flags in a READY fr
 
 def encode_observation(observation: dict[str, np.ndarray], dtype: np.dtype) -> bytes:
     """The record bytes of one observation dict."""
+    base = observation["position"].base  # the single env's observations: views of one record
+    if (
+        isinstance(base, np.ndarray)
+        and base.dtype == dtype
+        and base.shape == ()
+        and all(observation[k].base is base for k in OBS_KEYS)
+    ):
+        return base.tobytes()
     record = np.zeros((), dtype)
     for k in OBS_KEYS:
         record[k] = observation[k]

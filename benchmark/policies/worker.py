@@ -20,14 +20,20 @@ from typing import Any
 from benchmark.policies import wire
 
 
-def _recv_exact(sock: socket.socket, n: int) -> bytes:
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
+def _recv_request(sock: socket.socket) -> tuple[int, bytes]:
+    """One scorer frame: (kind, payload). The scorer sends a frame only after the reply to the
+    one before, so one ``recv`` usually holds all of it."""
+    buf, need = bytearray(), wire.REQUEST.size
+    while True:
+        chunk = sock.recv(max(need - len(buf), 1 << 16))
         if not chunk:
             raise EOFError
         buf += chunk
-    return bytes(buf)
+        if len(buf) >= wire.REQUEST.size:
+            kind, n = wire.REQUEST.unpack_from(buf)
+            need = wire.REQUEST.size + n
+            if len(buf) >= need:
+                return kind, bytes(buf[wire.REQUEST.size : need])
 
 
 def _act_reply(policy: Any, observation: dict, subgoals: bool, check_action: Any) -> bytes:
@@ -77,7 +83,7 @@ def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = 
     from benchmark.policies.protocol import has_subgoals
     from benchmark.policies.submission import SubmissionError, load_policy
 
-    def load(name: str) -> tuple[Any, Any, dict, bool] | None:
+    def load(name: str) -> tuple[Any, Any, dict, bool, bool] | None:
         try:
             layout = load_layout(name)
             policy = load_policy(spec, layout, args)
@@ -98,14 +104,13 @@ def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = 
         )
         sock.sendall(wire.reply(wire.READY, flags))
         info = {"layout": layout.name, "horizon": layout.horizon, "goal_score": layout.goal_score}
-        return policy, record_dtype(layout), info, subgoals
+        return policy, record_dtype(layout), info, subgoals, has_subgoals(policy)
 
     loaded = load(layout_name)
     while loaded is not None:
-        policy, dtype, info, subgoals = loaded
+        policy, dtype, info, subgoals, act_subgoals = loaded
         try:
-            kind, n = wire.REQUEST.unpack(_recv_exact(sock, wire.REQUEST.size))
-            payload = _recv_exact(sock, n)
+            kind, payload = _recv_request(sock)
         except (EOFError, OSError):
             return
         if kind == wire.CLOSE:
@@ -122,9 +127,7 @@ def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = 
                         reset_batch(batch, dict(info))
                     out = wire.reply(wire.DONE)
                 else:
-                    out = _batch_reply(
-                        policy, batch, callable(getattr(policy, "subgoal_batch", None))
-                    )
+                    out = _batch_reply(policy, batch, subgoals)
                 sock.sendall(out)
                 continue
             obs = wire.decode_observation(payload, dtype)
@@ -134,7 +137,7 @@ def serve(sock: socket.socket, spec: str, layout_name: str, args: dict | None = 
                     reset(obs, dict(info))
                 out = wire.reply(wire.DONE)
             else:
-                out = _act_reply(policy, obs, has_subgoals(policy), check_action)
+                out = _act_reply(policy, obs, act_subgoals, check_action)
         except MemoryError:
             out = wire.reply(wire.ERROR, text="MemoryError (the policy's memory limit)")
         except BaseException:

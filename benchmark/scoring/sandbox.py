@@ -195,8 +195,11 @@ class PolicyProcess:
             start_new_session=True,
         )
         theirs.close()
-        mine.setblocking(False)
+        mine.setblocking(False)  # for good: every wait is a poll against a deadline
         self._sock = mine
+        self._readable, self._writable = select.poll(), select.poll()
+        self._readable.register(mine, select.POLLIN)
+        self._writable.register(mine, select.POLLOUT)
         # The first frame comes before any of the submission's code runs: what is in force.
         kind, _, _, text = self._call(
             None, limits.load_timeout, "entering the sandbox", wire.JAILED, wire.LOAD_ERROR
@@ -216,7 +219,7 @@ class PolicyProcess:
             raise PolicyFailure("error", text)
         self.subgoals = bool(a & wire.READY_SUBGOALS)
         self.batched = bool(a & wire.READY_BATCHED)
-        from benchmark.core.observation import record_dtype
+        from benchmark.core.interface import record_dtype
         from benchmark.maps.layouts import load_layout
 
         lay = load_layout(layout)
@@ -232,22 +235,40 @@ class PolicyProcess:
         self.kill()
         return PolicyFailure(status, message)
 
-    def _read(self, n: int, deadline: float, what: str, timeout: float) -> bytes:
-        buf = bytearray()
-        while len(buf) < n:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([self._sock], [], [], left)[0]:
+    def _wait(self, poller: select.poll, deadline: float) -> bool:
+        """Whether the socket became ready (for ``poller``'s event) before ``deadline``."""
+        left = deadline - time.monotonic()
+        return left > 0 and bool(poller.poll(left * 1000.0))
+
+    def _send(self, msg: bytes, deadline: float, what: str) -> None:
+        view, sent = memoryview(msg), 0
+        while sent < len(msg):
+            try:
+                sent += self._sock.send(view[sent:])
+                continue
+            except BlockingIOError:
+                pass
+            except OSError as e:
+                raise self._died(what, e) from None
+            if not self._wait(self._writable, deadline):
+                raise self._fail("timeout", f"the policy stopped reading ({what})")
+
+    def _read(self, n: int, deadline: float, what: str, timeout: float) -> bytearray:
+        buf, got = bytearray(n), 0
+        view = memoryview(buf)
+        while got < n:
+            if not self._wait(self._readable, deadline):
                 raise self._fail("timeout", f"the policy took more than {timeout:.3g} s ({what})")
             try:
-                chunk = self._sock.recv(n - len(buf))
+                k = self._sock.recv_into(view[got:])
             except BlockingIOError:
                 continue
             except OSError as e:
                 raise self._died(what, e) from None
-            if not chunk:
+            if not k:
                 raise self._died(what, None)
-            buf += chunk
-        return bytes(buf)
+            got += k
+        return buf
 
     def _died(self, what: str, e: Exception | None) -> PolicyFailure:
         with contextlib.suppress(subprocess.TimeoutExpired):
@@ -260,16 +281,7 @@ class PolicyProcess:
     ) -> tuple[int, int, int, str]:
         deadline = time.monotonic() + max(timeout, 0.0)
         if msg is not None:
-            try:
-                self._sock.setblocking(True)
-                self._sock.settimeout(max(timeout, 0.001))
-                self._sock.sendall(msg)
-            except TimeoutError:
-                raise self._fail("timeout", f"the policy stopped reading ({what})") from None
-            except OSError as e:
-                raise self._died(what, e) from None
-            finally:
-                self._sock.setblocking(False)
+            self._send(msg, deadline, what)
         head = self._read(wire.REPLY.size, deadline, what, timeout)
         kind, n, a, b = wire.REPLY.unpack(head)
         if kind == wire.ACTIONS and wire.ACTIONS in expect:
@@ -359,12 +371,7 @@ class PolicyProcess:
             self._proc.wait(5.0)
 
     def close(self) -> None:
-        if self._proc.poll() is None:
-            with contextlib.suppress(OSError):
-                self._sock.setblocking(True)
-                self._sock.settimeout(0.5)
-                self._sock.sendall(wire.request(wire.CLOSE))
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self._proc.wait(2.0)
+        """End the policy's process: killed at once (it keeps nothing that needs saving; a
+        graceful exit would cost its interpreter's teardown, a fifth of a second)."""
         self.kill()
         self._sock.close()
