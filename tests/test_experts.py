@@ -108,3 +108,29 @@ def test_optimal_expert__follows_its_plan_to_the_goal(name):
             if term or trunc:
                 break
         assert term and n == len(optimal_plan(layout, env._map))
+
+
+def test_per_row__a_row_whose_episode_ended_is_not_called_again():
+    """``PerRow`` plays each row with its own instance, and leaves an ended row (its steps
+    stay put) alone."""
+    from benchmark.experts import PerRow
+
+    calls: list[int] = []
+
+    class Counting:
+        def __init__(self) -> None:
+            self.n = 0
+
+        def act(self, obs):
+            self.n += 1
+            calls.append(int(obs["steps"][0]))
+            return self.n % 4
+
+    rows = PerRow(Counting)
+    obs = {"position": np.zeros((3, 2), np.int64), "steps": np.zeros((3, 1), np.int64)}
+    rows.reset_batch(obs)
+    assert rows.act_batch(obs).tolist() == [1, 1, 1]
+    obs["steps"][[0, 2]] = 1  # row 1 has ended: its observation is the last one, again
+    assert rows.act_batch(obs).tolist() == [2, 1, 2]
+    assert calls == [0, 0, 0, 1, 1]
+    assert rows.subgoal_batch().tolist() == [-2, -2, -2]

@@ -217,7 +217,12 @@ def test_fresh_evalset__two_runs_draw_different_maps():
 
 @pytest.mark.parametrize(
     ("policy", "layout"),
-    [("greedy", "maze"), ("random", "cross"), ("checkpoints/cross/cql/seed0", "cross")],
+    [
+        ("greedy", "maze"),
+        ("random", "cross"),
+        ("belief", "unbalanced_cross"),
+        ("checkpoints/cross/cql/seed0", "cross"),
+    ],
 )
 def test_lockstep__same_outputs_as_map_by_map(policy: str, layout: str, tmp_path: Path):
     spec = str(Path(__file__).resolve().parents[1] / policy) if "/" in policy else policy

@@ -13,6 +13,7 @@ if TYPE_CHECKING:
     from benchmark.experts.belief import BeliefPlanner
     from benchmark.experts.greedy import GreedyExpert, greedy_choice
     from benchmark.experts.optimal import OptimalExpert, Plans, optimal_plan, optimal_plans
+    from benchmark.experts.per_row import PerRow
     from benchmark.experts.random_policy import RandomPolicy
     from benchmark.experts.rollout import BatchPolicy, Rollout, greedy_batch, run_batch
 
@@ -25,6 +26,7 @@ _HOME = {
     "Plans": "optimal",
     "optimal_plan": "optimal",
     "optimal_plans": "optimal",
+    "PerRow": "per_row",
     "RandomPolicy": "random_policy",
     "BatchPolicy": "rollout",
     "Rollout": "rollout",
@@ -44,6 +46,7 @@ __all__ = [
     "BeliefPlanner",
     "GreedyExpert",
     "OptimalExpert",
+    "PerRow",
     "Plans",
     "RandomPolicy",
     "Rollout",

@@ -32,6 +32,7 @@ import numpy as np
 from benchmark.constants import NUM_TYPES, SUBGOAL_NONE, SUBGOAL_RECALL
 from benchmark.core.interface import observation_seed
 from benchmark.experts.beliefs import Prediction, predict, sample_scenarios
+from benchmark.experts.per_row import PerRow
 from benchmark.maps.layouts import Layout
 
 _RECALL = 4
@@ -263,6 +264,18 @@ class BeliefPlanner:
     def subgoal(self) -> int:
         """The item it is heading for, or ``SUBGOAL_RECALL`` while recalling."""
         return self._subgoal
+
+    # The batched protocol: a planner per map of a lockstep run, each as map-by-map play has it.
+
+    def reset_batch(self, observations: dict[str, np.ndarray], info: Any = None) -> None:
+        self._rows = PerRow(lambda: BeliefPlanner(self.layout, self.scenarios, self.seed))
+        self._rows.reset_batch(observations, info)
+
+    def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        return self._rows.act_batch(observations)
+
+    def subgoal_batch(self) -> np.ndarray:
+        return self._rows.subgoal_batch()
 
     # Planning ---------------------------------------------------------------------------------
 

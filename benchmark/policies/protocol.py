@@ -7,13 +7,18 @@ Optional members:
 - ``reset(observation, info)``: called at the start of each episode with the first observation
   and info: ``layout`` (its name), ``horizon`` and ``goal_score``. Nothing names the map: no
   index, seed or play order. A policy that needs randomness seeds it from the first observation
-  (:func:`benchmark.core.observation.observation_seed`) to stay reproducible.
+  (:func:`benchmark.core.interface.observation_seed`) to stay reproducible.
 - ``subgoal() -> int``: hierarchical policies report the subgoal behind the action they last
   returned: an item index (``>= 0``), ``SUBGOAL_RECALL`` (-1: recall / the initial position), or
   ``SUBGOAL_NONE`` (-2). The scorer's low success rate counts the share of issued subgoals
   reached before the next one is issued.
 - ``privileged = True``: the policy reads hidden values (the optimal expert); the scorer hands
   it the map in ``info["map"]`` and marks its scores as a reference, not a result.
+- ``act_batch(observations) -> actions``, with ``reset_batch(observations, info)`` and
+  ``subgoal_batch() -> subgoals`` optional: the batched protocol. Every map of a layout plays in
+  lockstep, one call a step; ``observations`` has a leading batch axis (row ``b`` is always the
+  same map) and a row whose episode has ended keeps its last observation (its action is not
+  used). :class:`benchmark.experts.PerRow` gives it to any policy with ``act``.
 """
 
 from __future__ import annotations
