@@ -1,20 +1,25 @@
-"""Performance figures of the environment core (issue: environment). Prints, does not assert.
+"""Performance figures of the environment core (issues: environment, #16). Prints, does not assert.
 
-python scripts/bench_core.py
+python scripts/bench_core.py            # everything
+python scripts/bench_core.py --vector   # only the vector env against the core, with a breakdown
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from typing import Any
 
 import gymnasium as gym
 import minigrid  # noqa: F401  (registers MiniGrid ids)
 import numpy as np
 
 import benchmark  # noqa: F401  (registers RecallGrid ids)
-from benchmark.core.rules import init_state, step
+from benchmark.core.interface import record_dtype
+from benchmark.core.observation import observe
+from benchmark.core.rules import init_state, reset_slots, step
 from benchmark.experts import optimal_plan
-from benchmark.maps.generator import generate_map
+from benchmark.maps.generator import draw_maps, generate_map
 from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
 
 
@@ -82,13 +87,19 @@ def generate_map_us(rounds: int = 5, n: int = 300) -> dict[str, float]:
     return out
 
 
-def batched_steps_per_s(batch: int, layout: str = "maze", seconds: float = 2.0) -> float:
+def batched_steps_per_s(
+    batch: int, layout: str = "maze", seconds: float = 2.0, recalls: bool = False
+) -> float:
+    """Steps per second (CPU time) of the core alone on ``batch`` slots: random moves (and
+    recalls if ``recalls``), the horizon pushed away so that no slot ends but at the goal."""
     lay = load_layout(layout)
     maps = [generate_map(lay, s) for s in range(min(batch, 256))]
     state = init_state(lay, [maps[i % len(maps)] for i in range(batch)])
     state.slots["steps"] = -(10**12)  # never truncate: measure steps, not resets
     rng = np.random.default_rng(0)
-    actions = rng.integers(0, 4, (64, batch))  # moves only, so nobody recalls or ends
+    # Moves only, so nobody recalls or ends; with a recall every fifth step or so, all but no
+    # slot reaches the goal either.
+    actions = rng.integers(0, 5 if recalls else 4, (64, batch))
     step(state, actions[0])
     n, t = 0, time.process_time()  # CPU time, as for the single env
     while time.process_time() - t < seconds:
@@ -119,6 +130,79 @@ def vector_env_steps_per_s(
     return n / (time.process_time() - t)
 
 
+def vector_vs_core(num_envs: int = 4096, rounds: int = 3) -> tuple[float, float]:
+    """Best of ``rounds`` alternating runs: the vector env (NEXT_STEP, whole episodes, resets
+    included) and the core under it (random actions with recalls, every slot live)."""
+    ours, core = [], []
+    for _ in range(rounds):
+        ours.append(vector_env_steps_per_s("NEXT_STEP", num_envs))
+        core.append(batched_steps_per_s(num_envs, "cross", 1.0, recalls=True))
+    return max(ours), max(core)
+
+
+def vector_env_breakdown(num_envs: int = 4096, env_id: str = "RecallGrid/Cross-v0") -> dict:
+    """Microseconds (CPU time, best of 5) of one batch step of the vector env, by part: the
+    parts of a step with no reset, and the resets of a whole episode's worth of slots spread
+    over its steps (every slot ends once per ``horizon`` steps, or sooner at the goal)."""
+    venv = gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    raw = venv.unwrapped
+    state, horizon = raw.state, raw.layout.horizon
+    actions = np.random.default_rng(0).integers(0, 5, (64, num_envs))
+    venv.step(actions[0])
+    state.slots["steps"] = -(10**12)  # no resets in the step parts
+    i = iter(range(10**9))
+    seeds = np.arange(num_envs)
+    maps = draw_maps(raw.layout, seeds)
+    transition = step(state, actions[1])
+    parts = {
+        "vector env step, no reset": _best_us(lambda: venv.step(actions[next(i) % 64]), 50),
+        "core step": _best_us(lambda: step(state, actions[next(i) % 64]), 50),
+        "observe": _best_us(lambda: observe(state), 50),
+        "rewards, flags, info": _best_us(lambda: _outputs(raw, transition), 50),
+        "maps drawn (draw_maps)": _best_us(lambda: draw_maps(raw.layout, seeds), 3) / horizon,
+        "slots reset (reset_slots)": _best_us(lambda: reset_slots(state, seeds, maps), 3) / horizon,
+    }
+    return parts
+
+
+def _outputs(raw: Any, t: np.ndarray) -> tuple:
+    """What the vector env's step returns besides the observation, as it builds them."""
+    info = raw._info(t["picked"].copy(), t["revealed"].copy())
+    return t["reward"].copy(), t["terminated"].copy(), t["truncated"].copy(), info
+
+
+def print_vector_env(num_envs: int = 4096) -> None:
+    ours, core = vector_vs_core(num_envs)
+    print(
+        f"vector env vs core, {num_envs} Cross-v0 envs, random actions with recalls "
+        "(CPU time, best of 3 alternating runs):"
+    )
+    print(f"  vector env, NEXT_STEP, whole episodes, resets included: {ours:,.0f} steps/s")
+    print(f"  core alone, every slot live: {core:,.0f} steps/s")
+    verdict = "met" if ours >= 8e6 else "not met"
+    print(
+        f"  ratio core / vector env {core / ours:.1f}x (target within 3x); "
+        f"target >= 8,000,000 steps/s: {verdict}"
+    )
+    parts = ", ".join(f"{k} {v:.0f}" for k, v in vector_env_breakdown(num_envs).items())
+    print(f"  per batch step of {num_envs}, us: {parts}")
+    size, copy_us = observation_floor(num_envs)
+    print(
+        f"  an observation of {num_envs} slots is {size / 1e6:.2f} MB of fresh arrays; "
+        f"copying as many bytes takes {copy_us:.0f} us (best of 5), the floor of observe"
+    )
+
+
+def observation_floor(num_envs: int, layout: str = "cross") -> tuple[int, float]:
+    """Bytes of one batch observation and microseconds (CPU time) to copy that many bytes into
+    new memory: what any observation that owns its memory costs at least."""
+    lay = load_layout(layout)
+    size = num_envs * record_dtype(lay).itemsize
+    src = np.ones(size, np.uint8)
+    return size, _best_us(src.copy, 50)
+
+
 def optimal_seconds(layout: str, maps: int = 160) -> float:
     lay = load_layout(layout)
     ms = [generate_map(lay, 1_000_000_000 + i) for i in range(maps)]
@@ -130,6 +214,9 @@ def optimal_seconds(layout: str, maps: int = 160) -> float:
 
 
 def main() -> None:
+    if "--vector" in sys.argv[1:]:
+        print_vector_env()
+        return
     ours, mg = side_by_side()
     print(
         "single env, gymnasium.make, random actions (CPU time, best of 3): "
@@ -142,7 +229,8 @@ def main() -> None:
     print(f"generate_map, us per map: {gen} (CPU time, best of 5)")
     for b in (1, 64, 4096):
         print(f"batched core, batch {b:>4}: {batched_steps_per_s(b):,.0f} steps/s (CPU time)")
-    for mode in ("NEXT_STEP", "SAME_STEP"):
+    print_vector_env()
+    for mode in ("SAME_STEP",):
         v = vector_env_steps_per_s(mode)
         print(f"vector env, 4096 Cross-v0 envs, {mode}, whole episodes: {v:,.0f} steps/s")
     for lay in LAYOUT_NAMES:

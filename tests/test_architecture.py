@@ -153,8 +153,12 @@ def test_policy_side__imports_no_compiled_core_scorer_or_recording(tmp_path: Pat
     import sys
 
     policy = tmp_path / "trivial.py"
-    policy.write_text("class P:\n    def __init__(self, layout):\n        pass\n    def reset(self, obs):\n        pass\n    def act(self, obs):\n"
-                      "        return 0\n")  # fmt: skip
+    policy.write_text(
+        "class P:\n"
+        "    def __init__(self, layout):\n        pass\n"
+        "    def reset(self, obs):\n        pass\n"
+        "    def act(self, obs):\n        return 0\n"
+    )
     code = f"""
 import sys
 import benchmark.policies.worker

@@ -30,6 +30,7 @@ from benchmark.maps.generator import generate_map, generate_maps
 from benchmark.maps.layouts import LAYOUT_NAMES
 
 EPISODES = 20
+STEPS0 = "steps/part-00000.parquet"  # the first (here the only) part of the step table
 GREEDY = "recallgrid/maze/greedy-v0"
 OPTIMAL = "recallgrid/maze/optimal-v0"
 
@@ -52,6 +53,16 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         D.build(did, EPISODES, cache, workers=1)
         D.write_cards(did, cache, cards)
     return cache, cards
+
+
+@pytest.fixture(scope="module")
+def parted(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A cache with the greedy maze dataset built at 20 episodes in parts of 7 (three parts)."""
+    cache = tmp_path_factory.mktemp("parted")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(datasets_build, "CHUNK_EPISODES", 7)
+        D.build(GREEDY, EPISODES, cache, workers=1)
+    return cache
 
 
 def _meta(cache: Path, did: str) -> dict:
@@ -158,23 +169,68 @@ def test_build__experts_scores_and_subgoals(built: tuple[Path, Path]) -> None:
 def test_build__twice_gives_identical_checksums(built: tuple[Path, Path], tmp_path: Path) -> None:
     D.build(GREEDY, EPISODES, tmp_path, workers=1)
     a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
-    for name in D.FILES:
+    assert list(a["files"]) == [STEPS0, "episodes/part-00000.parquet"]
+    for name in a["files"]:
         assert a["files"][name]["content_sha256"] == b["files"][name]["content_sha256"]
         assert a["files"][name]["sha256"] == b["files"][name]["sha256"]
 
 
-def test_build__chunks_and_workers_do_not_change_content(
+def test_build__parts_follow_the_episode_count_only(
+    built: tuple[Path, Path], parted: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 7)
+    D.build(GREEDY, EPISODES, tmp_path, workers=2)  # two worker processes, one part each
+    a, b = _meta(parted, GREEDY), _meta(tmp_path, GREEDY)
+    assert a["files"] == b["files"]  # the same bytes for any number of workers
+    assert [n for n in a["files"]] == [
+        *(f"steps/part-0000{k}.parquet" for k in range(3)),
+        *(f"episodes/part-0000{k}.parquet" for k in range(3)),
+    ]
+    assert [e["first_episode"] for e in a["files"].values()] == [0, 7, 14] * 2
+    assert a["tables"]["steps"]["parts"] == 3 and a["chunk_episodes"] == 7
+    # Parts of another size hold the same table, scores and reference scores.
+    whole, split = _meta(built[0], GREEDY), a
+    assert whole["scores"] == split["scores"] and whole["ref_min_score"] == split["ref_min_score"]
+    assert whole["ref_max_score"] == pytest.approx(split["ref_max_score"], rel=1e-12)
+    assert D.load(GREEDY, parted).steps.equals(D.load(GREEDY, built[0]).steps)
+    assert D.load(GREEDY, parted).episodes.equals(D.load(GREEDY, built[0]).episodes)
+    assert D.verify(GREEDY, parted).ok
+    assert _chunks(1000) == [(0, 7)] + [(k, 7) for k in range(7, 994, 7)] + [(994, 6)]
+    monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 1000)
+    assert _chunks(2500) == [(0, 1000), (1000, 1000), (2000, 500)]
+    assert _chunks(1000) == [(0, 1000)]
+
+
+def test_build__replaces_the_folder_whole_and_leaves_no_staging(
     built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 7)
-    D.build(GREEDY, EPISODES, tmp_path, workers=1)
-    a, b = _meta(built[0], GREEDY), _meta(tmp_path, GREEDY)
-    assert a["files"] == b["files"]  # the same bytes: chunks are joined before writing
-    assert a["ref_min_score"] == b["ref_min_score"]  # played on seeds 0..19 either way
-    assert _chunks(1000, 1) == [(0, 7)] + [(k, 7) for k in range(7, 994, 7)] + [(994, 6)]
+    D.build(GREEDY, EPISODES, tmp_path)
     monkeypatch.setattr(datasets_build, "CHUNK_EPISODES", 1000)
-    assert _chunks(2500, 1) == [(0, 1000), (1000, 1000), (2000, 500)]
-    assert _chunks(1000, 2) == [(0, 500), (500, 500)]
+    folder = D.build(GREEDY, EPISODES, tmp_path)
+    assert sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")) == [
+        "README.md", "episodes", "episodes/part-00000.parquet", "metadata.json", "steps", STEPS0,
+    ]  # fmt: skip
+    assert sorted(p.name for p in folder.parent.iterdir()) == ["greedy-v0"]
+
+    real = datasets_build._build_part
+
+    def leaves_a_temporary(job: tuple) -> dict:
+        (Path(job[-1]) / "steps" / ".part-00000.parquet.x.tmp").write_bytes(b"killed mid-write")
+        return real(job)
+
+    monkeypatch.setattr(datasets_build, "_build_part", leaves_a_temporary)
+    D.build(GREEDY, EPISODES, tmp_path)  # the temporary of a killed, retried task is dropped
+    assert sorted(p.name for p in (folder / "steps").iterdir()) == ["part-00000.parquet"]
+
+    def fails(job: object) -> dict:
+        raise RuntimeError("worker failed")
+
+    monkeypatch.setattr(datasets_build, "_build_part", fails)
+    with pytest.raises(RuntimeError, match="worker failed"):
+        D.build(GREEDY, EPISODES, tmp_path)
+    assert sorted(p.name for p in folder.parent.iterdir()) == ["greedy-v0"]
+    assert D.verify(GREEDY, tmp_path, built[1]).ok  # the previous build is still there
 
 
 @pytest.mark.parametrize("layout_name", LAYOUT_NAMES)
@@ -256,14 +312,14 @@ def test_verify__passes_on_a_build(built: tuple[Path, Path]) -> None:
 
 def test_verify__finds_altered_rewards(built: tuple[Path, Path], tmp_path: Path) -> None:
     D.build(GREEDY, EPISODES, tmp_path, workers=1)
-    path = D.dataset_dir(GREEDY, tmp_path) / "steps.parquet"
+    path = D.dataset_dir(GREEDY, tmp_path) / STEPS0
     table = pq.read_table(path)
     rewards = table.column("reward").to_numpy().copy()
     rewards[0] = 99.0
     pq.write_table(table.set_column(5, "reward", pa.array(rewards)), path)
-    meta_path = path.parent / "metadata.json"
+    meta_path = path.parent.parent / "metadata.json"
     meta = json.loads(meta_path.read_text())
-    meta["files"]["steps.parquet"]["bytes"] = path.stat().st_size
+    meta["files"][STEPS0]["bytes"] = path.stat().st_size
     meta_path.write_text(json.dumps(meta))
     problems = " | ".join(D.verify(GREEDY, tmp_path, built[1]).problems)
     assert "SHA-256" in problems and "content checksum" in problems
@@ -274,16 +330,50 @@ def test_load__truncated_or_corrupt_parquet_names_the_file(
     built: tuple[Path, Path], tmp_path: Path
 ) -> None:
     D.build(GREEDY, EPISODES, tmp_path, workers=1)
-    path = D.dataset_dir(GREEDY, tmp_path) / "steps.parquet"
+    path = D.dataset_dir(GREEDY, tmp_path) / STEPS0
     good = path.read_bytes()
     path.write_bytes(good[: len(good) // 2])
-    with pytest.raises(D.DatasetError, match=r"steps\.parquet.*truncated"):
+    with pytest.raises(D.DatasetError, match=r"steps/part-00000\.parquet.*truncated"):
         D.load(GREEDY, tmp_path)
     path.write_bytes(b"\0" * len(good))  # right size, garbage
-    with pytest.raises(D.DatasetError, match=r"steps\.parquet: not a readable Parquet file"):
+    with pytest.raises(D.DatasetError, match=r"part-00000\.parquet: not a readable Parquet file"):
         D.load(GREEDY, tmp_path)
     rep = D.verify(GREEDY, tmp_path)
-    assert not rep.ok and "steps.parquet" in rep.problems[0]
+    assert not rep.ok and STEPS0 in rep.problems[0]
+    path.write_bytes(good)
+    (path.parent / "part-00001.parquet").write_bytes(good)  # a stray part: readers would read it
+    problems = D.verify(GREEDY, tmp_path).problems
+    assert (
+        len(problems) == 1 and "not in metadata.json" in problems[0] and "part-00001" in problems[0]
+    )
+
+
+def test_load__an_old_single_file_cache_says_to_rebuild(
+    built: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = D.dataset_dir(GREEDY, tmp_path)
+    folder.mkdir(parents=True)
+    new = D.dataset_dir(GREEDY, built[0])
+    (folder / "steps.parquet").write_bytes((new / STEPS0).read_bytes())
+    (folder / "episodes.parquet").write_bytes((new / "episodes/part-00000.parquet").read_bytes())
+    meta = _meta(built[0], GREEDY)
+    for key in ("storage", "tables"):
+        del meta[key]
+    meta["files"] = {"steps.parquet": {}, "episodes.parquet": {}}
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(D.DatasetError, match=r"old single-file layout.*rebuild") as e:
+        D.load(GREEDY, tmp_path)
+    assert "\n" not in str(e.value) and "recallgrid datasets build" in str(e.value)
+    cache = str(tmp_path)
+    assert datasets_main(["--cache", cache, "verify", GREEDY]) == 1
+    err = capsys.readouterr().err
+    assert "old single-file layout" in err and "Traceback" not in err
+    assert datasets_main(["--cache", cache, "list"]) == 0
+    assert "old layout" in capsys.readouterr().out
+    # get() rebuilds it (here: checked against the cards of the 20-episode build) in the layout
+    got = D.get(GREEDY, None, tmp_path, built[1])
+    assert got.source == "build" and not (folder / "steps.parquet").exists()
+    assert D.verify(GREEDY, tmp_path, built[1]).ok
 
 
 def test_load__missing_dataset_says_how_to_get_it(tmp_path: Path) -> None:
@@ -347,7 +437,7 @@ class _Server:
 def _assets(cache: Path, did: str) -> dict[str, bytes]:
     spec = D.parse_id(did)
     folder = D.dataset_dir(did, cache)
-    return {spec.asset_name(f): (folder / f).read_bytes() for f in D.FILES}
+    return {spec.asset_name(f): (folder / f).read_bytes() for f in _meta(cache, did)["files"]}
 
 
 @pytest.fixture
@@ -390,7 +480,8 @@ def test_download__base_url_from_env(
 def test_download__resumes_a_dropped_transfer(
     built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
 ) -> None:
-    steps = D.parse_id(GREEDY).asset_name("steps.parquet")
+    steps = D.parse_id(GREEDY).asset_name(STEPS0)
+    assert steps == "recallgrid-maze-greedy-v0-steps-part-00000.parquet"
     with _Server(server_files, drop={steps: 1}) as srv:
         D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
     ranges = [r for name, r in srv.requests if name == steps]
@@ -402,29 +493,31 @@ def test_download__resumes_a_dropped_transfer(
 def test_download__gives_up_on_a_connection_that_always_drops(
     built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
 ) -> None:
-    steps = D.parse_id(GREEDY).asset_name("steps.parquet")
+    steps = D.parse_id(GREEDY).asset_name(STEPS0)
     with _Server(server_files, drop={steps: 100}) as srv, pytest.raises(D.DatasetError) as e:
         D.download(GREEDY, srv.url, tmp_path, built[1], retries=2, backoff=0)
-    assert "steps.parquet" in str(e.value) and "download failed" in str(e.value)
+    assert STEPS0 in str(e.value) and "download failed" in str(e.value)
     assert _leftovers(tmp_path) == []
 
 
 def test_download__refuses_a_corrupt_file_and_leaves_nothing(
     built: tuple[Path, Path], server_files: dict[str, bytes], tmp_path: Path
 ) -> None:
-    name = D.parse_id(GREEDY).asset_name("episodes.parquet")
+    name = D.parse_id(GREEDY).asset_name("episodes/part-00000.parquet")
     bad = dict(server_files)
     body = bytearray(bad[name])
     body[len(body) // 2] ^= 0xFF
     bad[name] = bytes(body)
     with _Server(bad) as srv, pytest.raises(D.DatasetError) as e:
         D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
-    assert "episodes.parquet" in str(e.value) and "SHA-256 does not match" in str(e.value)
+    assert "episodes/part-00000.parquet" in str(e.value) and "SHA-256 does not match" in str(
+        e.value
+    )
     assert _leftovers(tmp_path) == []
 
 
 def test_download__missing_asset_is_a_clear_error(built: tuple[Path, Path], tmp_path: Path) -> None:
-    with _Server({}) as srv, pytest.raises(D.DatasetError, match=r"steps\.parquet.*404"):
+    with _Server({}) as srv, pytest.raises(D.DatasetError, match=r"part-00000\.parquet.*404"):
         D.download(GREEDY, srv.url, tmp_path, built[1], backoff=0)
     assert _leftovers(tmp_path) == []
 
@@ -471,7 +564,9 @@ def test_publish__a_static_server_of_the_folder_is_a_mirror(
     for did in (GREEDY, OPTIMAL):
         assert D.publish(did, mirror, built[0], built[1]) == mirror
     manifest = json.loads((mirror / D.MANIFEST).read_text())
-    assets = {D.parse_id(d).asset_name(f) for d in (GREEDY, OPTIMAL) for f in D.FILES}
+    assets = {
+        D.parse_id(d).asset_name(f) for d in (GREEDY, OPTIMAL) for f in _meta(built[0], d)["files"]
+    }
     assert set(manifest["assets"]) == assets and set(p.name for p in mirror.iterdir()) == {
         *assets,
         D.MANIFEST,
@@ -530,28 +625,54 @@ def test_get__a_build_that_differs_from_the_cards_is_refused(
     folder = cards / D.parse_id(GREEDY).folder
     folder.mkdir(parents=True)
     meta = _meta(built[0], GREEDY)
-    meta["files"]["steps.parquet"]["content_sha256"] = "sha256:" + "0" * 64
+    meta["files"][STEPS0]["content_sha256"] = "sha256:" + "0" * 64
     (folder / "metadata.json").write_text(json.dumps(meta))
     with pytest.raises(D.DatasetError, match=r"differs from the committed metadata.json"):
         D.get(GREEDY, None, tmp_path / "cache", cards)
 
 
-def test_files__readable_by_others_and_steps_readable_by_pyarrow_dataset(
-    built: tuple[Path, Path], tmp_path: Path
-) -> None:
-    import pyarrow.dataset as pads
-
+def test_files__readable_by_others(built: tuple[Path, Path], tmp_path: Path) -> None:
     folder = D.dataset_dir(GREEDY, built[0])
-    for f in folder.iterdir():
+    for f in folder.rglob("*"):
         assert f.stat().st_mode & 0o044 == 0o044, f
     mirror = tmp_path / "mirror"
     D.publish(GREEDY, mirror, built[0], built[1])
     with _StaticServer(mirror) as srv:
         got = D.download(GREEDY, srv.url, tmp_path / "dl", built[1], backoff=0)
-    for f in got.iterdir():
+    for f in [got, *got.rglob("*")]:
         assert f.stat().st_mode & 0o044 == 0o044, f
-    table = pads.dataset(folder / "steps.parquet", format="parquet").to_table()
-    assert table.equals(D.load(GREEDY, built[0]).steps)
+
+
+def test_publish__to_a_uri_through_pyarrow_fs(built: tuple[Path, Path], tmp_path: Path) -> None:
+    mirror = tmp_path / "uri mirror"
+    uri = mirror.as_uri()  # file:///.../uri%20mirror
+    assert D.publish(GREEDY, uri, built[0], built[1]) == uri
+    assert (mirror / D.MANIFEST).is_file()
+    with _StaticServer(mirror) as srv:
+        D.download(GREEDY, srv.url, tmp_path / "cache", built[1], backoff=0)
+    assert D.verify(GREEDY, tmp_path / "cache", built[1]).ok
+    with pytest.raises(D.DatasetError, match="cannot open it as a mirror"):
+        D.publish(GREEDY, "nosuchscheme://bucket/x", built[0], built[1])
+
+
+def test_publish__again_drops_the_assets_no_longer_in_the_dataset(
+    built: tuple[Path, Path], tmp_path: Path
+) -> None:
+    mirror = tmp_path / "mirror"
+    stale = "recallgrid-maze-greedy-v0-steps.parquet"  # the old single-file layout's asset
+    (mirror).mkdir()
+    (mirror / stale).write_bytes(b"old")
+    other = {"dataset_id": OPTIMAL, "file": "x", "bytes": 1, "sha256": "sha256:0"}
+    old = {"dataset_id": GREEDY, "file": "steps.parquet", "bytes": 3, "sha256": "sha256:0"}
+    manifest = {"format": "recallgrid-datasets-mirror", "version": 1}
+    manifest["assets"] = {stale: old, "other": other}
+    (mirror / D.MANIFEST).write_text(json.dumps(manifest))
+    D.publish(GREEDY, mirror, built[0], built[1])
+    assets = json.loads((mirror / D.MANIFEST).read_text())["assets"]
+    assert stale not in assets and not (mirror / stale).exists() and assets["other"] == other
+    assert {e["file"] for a, e in assets.items() if a != "other"} == set(
+        _meta(built[0], GREEDY)["files"]
+    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -616,32 +737,52 @@ def test_export_mcap__same_episodes_on_json_channels(
     assert steps[0]["observation"]["walls"] == first.observations["walls"][0].tolist()
 
 
-def test_duckdb_and_pandas_read_the_files_as_they_are(built: tuple[Path, Path]) -> None:
+def test_pyarrow_pandas_duckdb_read_a_table_from_its_folder(parted: Path) -> None:
+    """Each table's folder of parts is a whole table to any Parquet reader, in episode order."""
+    import pyarrow.dataset as pads
+
     duckdb = pytest.importorskip("duckdb")
     pd = pytest.importorskip("pandas")
-    folder = D.dataset_dir(GREEDY, built[0])
-    steps = (folder / "steps.parquet").as_posix()
+    folder = D.dataset_dir(GREEDY, parted)
+    ds = D.load(GREEDY, parted)
+    assert len(list((folder / "steps").iterdir())) == 3  # three parts of 7, 7 and 6 episodes
+    for table, ours in (("steps", ds.steps), ("episodes", ds.episodes)):
+        assert pads.dataset(folder / table).to_table().equals(ours)
+        assert pq.read_table(folder / table).equals(ours)
+        frame = pd.read_parquet(folder / table)
+        assert list(frame["episode_id"]) == ours.column("episode_id").to_pylist()
+        if table == "steps":
+            assert list(frame["step"]) == ours.column("step").to_pylist()
+            assert list(frame["reward"]) == ours.column("reward").to_pylist()
+    steps = (folder / "steps").as_posix() + "/*.parquet"
+    episodes = (folder / "episodes").as_posix() + "/*.parquet"
     con = duckdb.connect()
+    rows = con.execute(f"SELECT episode_id, step, action, reward FROM read_parquet('{steps}')")
+    assert rows.fetchall() == list(
+        zip(
+            *(ds.steps.column(c).to_pylist() for c in ("episode_id", "step", "action", "reward")),
+            strict=True,
+        )
+    )
     n, total = con.execute(
-        f"SELECT count(DISTINCT episode_id), sum(reward) FROM '{steps}'"
+        f"SELECT count(DISTINCT episode_id), sum(reward) FROM read_parquet('{steps}')"
     ).fetchone()
-    ds = D.load(GREEDY, built[0])
     assert n == EPISODES
     assert total == pytest.approx(sum(ds.episodes.column("return").to_pylist()))
     (pos,) = con.execute(
-        f"SELECT observation.position FROM '{steps}' WHERE step = 0 LIMIT 1"
+        f"SELECT observation.position FROM read_parquet('{steps}') WHERE step = 0 LIMIT 1"
     ).fetchone()
     assert list(pos) == ds.steps.column("observation")[0]["position"].as_py()
-    # The card's join gives every observation field of a step.
-    episodes = (folder / "episodes.parquet").as_posix()
+    # The card's join gives every observation field of a step (episode 9 is in the second part).
     walls, position = con.execute(
-        f"SELECT e.constant_observation.walls, s.observation.position FROM '{steps}' s "
-        f"JOIN '{episodes}' e USING (episode_id) WHERE s.episode_id = 3 AND s.step = 2"
+        f"SELECT e.constant_observation.walls, s.observation.position FROM read_parquet('{steps}')"
+        f" s JOIN read_parquet('{episodes}') e USING (episode_id) "
+        "WHERE s.episode_id = 9 AND s.step = 2"
     ).fetchone()
-    ep = next(ds.iter_episodes([3]))
+    ep = next(ds.iter_episodes([9]))
     assert [list(row) for row in walls] == ep.observations["walls"][2].tolist()
     assert list(position) == ep.observations["position"][2].tolist()
-    eps = pd.read_parquet(folder / "episodes.parquet")
+    eps = pd.read_parquet(folder / "episodes")
     assert list(eps["seed"]) == list(range(EPISODES))
 
 
@@ -669,7 +810,8 @@ def test_cards__generated_from_metadata(built: tuple[Path, Path]) -> None:
     card = (built[1] / "maze" / "greedy-v0" / "README.md").read_text()
     meta = json.loads((built[1] / "maze" / "greedy-v0" / "metadata.json").read_text())
     assert card == D.render_card(meta)
-    assert "success rate" in card and "`steps.parquet`" in card and "RecallGrid/Maze-v0" in card
+    assert "success rate" in card and "`steps/`" in card and "RecallGrid/Maze-v0" in card
+    assert "read_parquet('steps/*.parquet')" in card
     for key in ("dataset_id", "versions", "observation_space", "action_space", "env_spec", "seeds"):
         assert key in meta
     assert set(meta["versions"]) == {"recallgrid", "pyarrow", "numpy"}

@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from benchmark.constants import Action
 from benchmark.core.observation import SlotObserver, observe
-from benchmark.core.rules import init_state, single_state, single_stepper, step
-from benchmark.maps.generator import generate_map
-from benchmark.maps.layouts import load_layout
+from benchmark.core.rules import init_state, reset_slots, single_state, single_stepper, step
+from benchmark.maps.generator import draw_maps, generate_map, generate_maps
+from benchmark.maps.layouts import LAYOUT_NAMES, load_layout
 from tests.conftest import make_map
 
 U, D, L, R, RECALL = (int(a) for a in Action)
@@ -189,3 +189,43 @@ def test_observe__positions_are_row_col_of_the_cells(tiny):
         rc = obs["item_positions"]
         assert np.array_equal(rc[..., 0] * cols + rc[..., 1], s.item_cells[sl])
         assert obs["position"].dtype == np.int64 and obs["position"].flags.writeable
+
+
+def _arrays(state):
+    return {k: v for k, v in vars(state).items() if isinstance(v, np.ndarray)}
+
+
+@pytest.mark.parametrize("name", LAYOUT_NAMES)
+def test_reset_slots__from_a_map_batch_is_from_its_maps(name):
+    layout = load_layout(name)
+    seeds = np.arange(100, 112)
+    a = init_state(layout, draw_maps(layout, seeds))
+    b = init_state(layout, generate_maps(layout, seeds.tolist()))
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        for _ in range(30):
+            actions = rng.integers(0, 5, len(seeds))
+            assert np.array_equal(step(a, actions), step(b, actions))
+        slots = np.flatnonzero(rng.random(len(seeds)) < 0.5)
+        new = rng.integers(0, 2**62, len(slots))
+        reset_slots(a, slots, draw_maps(layout, new))
+        reset_slots(b, slots, generate_maps(layout, new.tolist()))
+        for key, value in _arrays(a).items():
+            other = _arrays(b)[key]
+            assert value.dtype == other.dtype and np.array_equal(value, other), key
+    assert a.cell_item.dtype == np.int8  # a batch's cell table: -1 or an item index
+
+
+def test_reset_slots__a_map_batch_is_refused_for_what_maps_are_refused(tiny):
+    s = init_state(tiny, draw_maps(tiny, [1, 2, 3]))
+    before = s.copy()
+    for slots, batch, match in [
+        ([0, 0], draw_maps(tiny, [4, 5]), "once"),
+        ([0, 1], draw_maps(tiny, [4]), "2 slots"),
+        ([0], draw_maps(tiny, [2**63]), "does not fit"),
+        ([0], draw_maps(load_layout("cross"), [4]), "layout"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            reset_slots(s, slots, batch)
+    for key, value in _arrays(before).items():
+        assert np.array_equal(value, _arrays(s)[key]), key

@@ -120,6 +120,35 @@ def test_vector_env__every_autoreset_mode_matches_sync_vector_env_of_single_envs
     assert ends["terminated"] >= n // 2 and ends["truncated"] >= n // 2
 
 
+def test_vector_env__long_random_rollout_matches_single_envs_with_fresh_arrays():
+    """Random actions (recalls included) through several episodes of every slot on maze (random
+    starts, ten items): step for step what single ``RecallGridEnv`` instances on the same maps
+    give, and every returned array is new memory, shared with no earlier return, no other key,
+    nor the env's state."""
+    lay = load_layout("maze")
+    n, seed = 16, 3
+    venv, ref = RecallGridVectorEnv(lay, n), _reference(lay, n, seed, AutoresetMode.NEXT_STEP)
+    out, rout = venv.reset(seed=seed), ref.reset(seed=seed)
+    _assert_same(out, rout, "reset")
+    state = [v for v in vars(venv.state).values() if isinstance(v, np.ndarray)]
+    rng = np.random.default_rng(7)
+    previous: list[np.ndarray] = []
+    resets = 0
+    for t in range(3 * lay.horizon):
+        actions = rng.integers(0, 5, n)
+        out, rout = venv.step(actions), ref.step(actions)
+        names = ("obs", "reward", "terminated", "truncated", "info")
+        for name, a, b in zip(names, out, rout, strict=True):
+            _assert_same(a, b, f"step {t} {name}")
+        resets += int((out[4]["steps"] == 0).sum())
+        arrays = [*out[0].values(), *out[1:4], *out[4].values()]
+        for i, x in enumerate(arrays):
+            others = arrays[i + 1 :] + previous + state
+            assert not any(np.shares_memory(x, y) for y in others), f"step {t}"
+        previous = arrays
+    assert resets >= 2 * n  # every slot autoreset at least twice
+
+
 def test_vector_env__next_step_ignores_the_action_of_a_slot_awaiting_reset():
     venv = RecallGridVectorEnv(_tiny(), 2)
     venv.reset(seed=0)

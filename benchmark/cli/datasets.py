@@ -20,8 +20,10 @@ from benchmark.datasets.exports import export_mcap, export_minari
 from benchmark.datasets.mirror import NO_MIRROR, download, get, publish, resolve_base_url
 from benchmark.datasets.spec import (
     CACHE_ENV,
+    CHUNK_EPISODES,
     DATASET_IDS,
     DEFAULT_EPISODES,
+    STORAGE,
     URL_ENV,
     DatasetError,
     dataset_dir,
@@ -31,6 +33,8 @@ from benchmark.datasets.spec import (
 from benchmark.datasets.store import read_metadata
 from benchmark.datasets.verifier import verify
 from benchmark.envs.registration import env_id
+from benchmark.executor import BACKENDS
+from benchmark.executor import ENV_VAR as EXECUTOR_ENV
 
 
 def _status(dataset_id: str, cache_dir: str | None) -> tuple[str, str, str]:
@@ -41,6 +45,8 @@ def _status(dataset_id: str, cache_dir: str | None) -> tuple[str, str, str]:
         m = read_metadata(folder)
     except DatasetError:
         return "broken", "–", "–"
+    if m.get("storage") != STORAGE:
+        return "old layout: rebuild", "–", "–"
     return "cached", f"{m['total_episodes']:,}", f"{m['total_steps']:,}"
 
 
@@ -66,7 +72,15 @@ def _parser() -> argparse.ArgumentParser:
         type=int_range(1),
         default=1,
         help="processes (default 1: one builds 1,000 episodes in a fraction of a second, and "
-        "starting more costs seconds; worth it for builds of many thousand episodes)",
+        "starting more costs seconds; worth it for builds of many thousand episodes, each "
+        f"worker taking parts of {CHUNK_EPISODES:,})",
+    )
+    b.add_argument(
+        "--executor",
+        choices=BACKENDS,
+        default=None,
+        help=f"where the workers run: local processes or Ray tasks (default: ${EXECUTOR_ENV}, "
+        "else local); the files are the same either way",
     )
     b.add_argument(
         "--write-cards",
@@ -101,7 +115,12 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     pb = sub.add_parser("publish", help="write datasets into a mirror folder for a static server")
     pb.add_argument("id", help="a dataset id or 'all'")
-    pb.add_argument("--to", required=True, help="the mirror folder (created if absent)")
+    pb.add_argument(
+        "--to",
+        required=True,
+        help="the mirror: a folder (created if absent) or a URI pyarrow.fs opens "
+        "(s3://..., gs://..., file://...)",
+    )
     pb.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     v = sub.add_parser("verify", help="recompute checksums and replay every episode")
     v.add_argument("id", help="a dataset id or 'all'")
@@ -161,9 +180,17 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "build":
         for did in resolve_ids(args.id):
-            path = build(did, args.episodes, args.cache, args.workers, progress=True)
+            there = (dataset_dir(did, args.cache) / "metadata.json").is_file()
+            path = build(
+                did, args.episodes, args.cache, args.workers, progress=True, executor=args.executor
+            )
             m = read_metadata(path)
-            out.print(f"built {did}: {m['total_steps']:,} steps in {path}")
+            parts = m["tables"]["steps"]["parts"]
+            replaced = " (replacing the build that was there)" if there else ""
+            out.print(
+                f"built {did}: {m['total_steps']:,} steps in {parts:,} "
+                f"part{'s' if parts != 1 else ''} in {path}{replaced}"
+            )
             if args.write_cards:
                 out.print(f"  card: {write_cards(did, args.cache, args.cards)}")
         return 0

@@ -1,10 +1,16 @@
-"""``recallgrid score``: a submission on the evaluation sets."""
+"""``recallgrid score``: a submission on the evaluation sets, or several as one job.
+
+Several submissions (``recallgrid score A B C``, or ``--submissions FILE``) share one executor,
+so that its workers (a Ray cluster's included) serve them all; each is scored as it would be
+alone, into ``OUT/<its short name>/``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import re
+from pathlib import Path
 from typing import Any
 
 from benchmark.cli.console import console
@@ -40,35 +46,118 @@ def run_name(text: str) -> str:
     return text
 
 
-def run(args: argparse.Namespace) -> int:
-    from benchmark.scoring import Limits, format_table, score
+def spec_problem(spec: str) -> str | None:
+    """What is wrong with the form of a submission string (None: nothing seen without loading
+    it), so that a job of many fails before it plays any rather than at its n-th."""
+    from benchmark.policies.submission import BUILTINS
 
-    if args.resume and args.evalset == "fresh":
-        return fail("recallgrid score", "--resume: a fresh evaluation set cannot be resumed")
-    if args.resume and (args.out is None or args.no_record):
-        return fail("recallgrid score", "--resume: needs --out and the recordings (no --no-record)")
-    limits = Limits(
+    if not spec or spec.split() != [spec]:
+        return f"expected one submission, got {spec!r}"
+    if spec in BUILTINS or Path(spec).is_dir():
+        return None
+    path = Path(spec)
+    if path.name == "config.json" or path.suffix == ".safetensors":
+        return None if path.is_file() else f"submission {spec!r}: no file {path}"
+    target, sep, factory = spec.rpartition(":")
+    if not (sep and target and factory.isidentifier()):
+        return (
+            f"submission {spec!r}: expected a built-in ({', '.join(BUILTINS)}), "
+            "'package.module:factory', 'path/to/file.py:factory' or a checkpoint directory"
+        )
+    if target.endswith(".py"):
+        return None if Path(target).is_file() else f"submission {spec!r}: no file {target}"
+    if not all(part.isidentifier() for part in target.split(".")):
+        return f"submission {spec!r}: {target!r} is not a module name"
+    return None
+
+
+def read_submissions(path: Path) -> list[str]:
+    """The submissions listed in ``path``, one a line (blank lines and ``#`` comments skipped);
+    ``ValueError`` naming ``file:line`` for the first that is malformed."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"--submissions {path}: cannot read it ({e})") from None
+    specs = []
+    for number, line in enumerate(text.splitlines(), 1):
+        spec = line.split("#", 1)[0].strip()
+        if not spec:
+            continue
+        problem = spec_problem(spec)
+        if problem is not None:
+            raise ValueError(f"{path}:{number}: {problem}")
+        specs.append(spec)
+    if not specs:
+        raise ValueError(f"--submissions {path}: lists no submission")
+    return specs
+
+
+def run(args: argparse.Namespace) -> int:
+    specs = list(args.policy)
+    if args.submissions is not None:
+        try:
+            specs += read_submissions(args.submissions)
+        except ValueError as e:
+            return fail("recallgrid score", str(e))
+    if not specs:
+        return fail(
+            "recallgrid score",
+            "the following arguments are required: policy (or --submissions FILE)",
+        )
+    if len(specs) == 1 and args.submissions is None:
+        return run_one(args, specs[0])
+    return run_many(args, specs)
+
+
+def _limits(args: argparse.Namespace) -> Any:
+    from benchmark.scoring import Limits
+
+    return Limits(
         step_timeout=args.step_timeout,
         episode_timeout=args.episode_timeout,
         memory_mb=args.memory_mb,
     )
-    doc = score(
-        args.policy,
-        args.layout,
-        out=args.out,
+
+
+def _score_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``score`` every submission of this command shares."""
+    return dict(
         episodes=args.episodes,
         workers=args.workers,
-        limits=limits,
+        limits=_limits(args),
         record=not args.no_record,
         resume=args.resume,
         sandbox=not args.no_sandbox,
         evalset=args.evalset,
-        name=args.name,
         policy_args=dict(args.policy_arg or []) or None,
         author=args.author,
         code_url=args.code_url,
         force=args.force,
+    )
+
+
+def _checked(args: argparse.Namespace) -> str | None:
+    """The user error in the flags of any run, or None."""
+    if args.resume and args.evalset == "fresh":
+        return "--resume: a fresh evaluation set cannot be resumed"
+    if args.resume and (args.out is None or args.no_record):
+        return "--resume: needs --out and the recordings (no --no-record)"
+    return None
+
+
+def run_one(args: argparse.Namespace, spec: str) -> int:
+    from benchmark.scoring import format_table, score
+
+    problem = _checked(args)
+    if problem is not None:
+        return fail("recallgrid score", problem)
+    doc = score(
+        spec,
+        args.layout,
+        out=args.out,
+        name=args.name,
         executor=args.executor,
+        **_score_kwargs(args),
     )
     console.print(format_table(doc))
     if args.out:
@@ -76,10 +165,99 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def job_folders(
+    specs: list[str], root: Path | None, force: bool, resume: bool
+) -> list[Path | None]:
+    """Each submission's folder under ``root`` (named from its short name); ``ValueError`` for
+    two that share one, or for one holding a run that this job would overwrite or mix in."""
+    from benchmark.policies.submission import display_name
+
+    seen: dict[str, str] = {}
+    for spec in specs:
+        name = display_name(spec)
+        if name in seen:
+            raise ValueError(
+                f"submissions {seen[name]!r} and {spec!r} would both be scored into "
+                f"{name}/: score one of them in another job (with --out and --name)"
+            )
+        seen[name] = spec
+    folders = [None if root is None else root / name for name in seen]
+    for folder in folders:
+        if folder is not None and not resume:
+            parts = sorted((folder / "recordings").glob("*.part*"))
+            if (folder / "summary.json").exists() and not force:
+                raise ValueError(
+                    f"{folder / 'summary.json'}: this folder holds a finished run; pass --force "
+                    "to overwrite it, --resume to continue the job, or score into another --out"
+                )
+            if parts:
+                raise ValueError(
+                    f"{parts[0]}: an unfinished run is there; pass --resume to continue the "
+                    "job, or delete it to start over"
+                )
+    return folders
+
+
+def run_many(args: argparse.Namespace, specs: list[str]) -> int:
+    """Score every submission of ``specs`` on one shared executor, each into its own folder."""
+    from benchmark.cli.parsing import describe, user_errors
+    from benchmark.executor import get_executor
+    from benchmark.scoring import ResumeError, SandboxUnavailable, format_table, score
+
+    problem = _checked(args)
+    if problem is None and args.name is not None:
+        problem = "--name names one run; with several submissions each is named from its own"
+    for spec in specs:
+        problem = problem or spec_problem(spec)
+    if problem is not None:
+        return fail("recallgrid score", problem)
+    try:  # every folder is checked before any submission is played
+        folders = job_folders(specs, args.out, args.force, args.resume)
+        executor = get_executor(args.workers, args.executor)
+    except ValueError as e:
+        return fail("recallgrid score", str(e))
+    failed = []
+    try:
+        for i, (spec, folder) in enumerate(zip(specs, folders, strict=True), 1):
+            console.print(f"[bold]{i}/{len(specs)}: {spec}[/bold]")
+            try:
+                doc = score(spec, args.layout, out=folder, executor=executor, **_score_kwargs(args))
+            except (SandboxUnavailable, ResumeError):
+                raise  # the same for every submission: the job stops
+            except user_errors() as e:
+                fail("recallgrid score", f"{spec}: {describe(e)}")
+                failed.append(spec)
+                continue
+            console.print(format_table(doc))
+            if folder is not None:
+                console.print(f"results in {folder}/summary.json and {folder}/episodes.parquet")
+    finally:
+        executor.close()
+    if failed:
+        return fail(
+            "recallgrid score",
+            f"{len(failed)} of {len(specs)} submissions could not be scored: {', '.join(failed)}",
+        )
+    return 0
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    s = sub.add_parser("score", help="score a policy on the evaluation sets")
+    s = sub.add_parser(
+        "score", help="score a policy (or several, as one job) on the evaluation sets"
+    )
     s.add_argument(
-        "policy", help="built-in name, module:factory, file.py:factory or checkpoint dir"
+        "policy",
+        nargs="*",
+        help="built-in name, module:factory, file.py:factory or checkpoint dir; several are "
+        "one job on one executor, each into --out/<its short name>/",
+    )
+    s.add_argument(
+        "--submissions",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a file listing submissions, one a line (# comments), scored as one job with any "
+        "given above; paths are relative to the current folder",
     )
     s.add_argument(
         "--layout",
@@ -88,7 +266,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="layout to score on, or 'all' (default: all)",
     )
     s.add_argument(
-        "--out", type=out_dir, default=None, help="folder for summary, episodes, recordings"
+        "--out",
+        type=out_dir,
+        default=None,
+        help="folder for summary, episodes, recordings (several submissions: a folder of "
+        "one such folder each)",
     )
     s.add_argument(
         "--episodes",
@@ -147,7 +329,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--force",
         action="store_true",
-        help="overwrite a finished run in --out (without it, such a folder is refused)",
+        help="overwrite a finished run in --out (without it, such a folder is refused; with "
+        "several submissions, any of theirs)",
     )
     s.add_argument(
         "--no-sandbox",

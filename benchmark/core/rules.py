@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from benchmark.constants import NUM_ACTIONS, NUM_TYPES
-from benchmark.maps.generator import Map
+from benchmark.maps.generator import Map, MapBatch
 from benchmark.maps.layouts import Layout
 
 RECALL = 4
@@ -60,6 +60,9 @@ TRANSITION_FIELDS = [
 # offsets (see single_state).
 SLOT_DTYPE = np.dtype(SLOT_FIELDS, align=True)
 TRANSITION_DTYPE = np.dtype(TRANSITION_FIELDS)
+# A batch's cell table holds item indices (< MAX_ITEMS) or -1: as int8 it is an eighth of int64's
+# size, and at batch 4096 the core steps some 50% faster (scripts/bench_core.py).
+CELL_ITEM_DTYPE = np.int8
 
 
 @dataclass
@@ -71,7 +74,7 @@ class State:
     slots: np.ndarray  # (B,) SLOT_DTYPE: per-episode scalars, also as the properties below
     item_cells: np.ndarray  # (B, N) int64
     item_types: np.ndarray  # (B, N) int64
-    cell_item: np.ndarray  # (B, cells) int64: item index at each cell, -1 for none
+    cell_item: np.ndarray  # (B, cells) int8 (int64 in a single state): item at each cell, or -1
     present: np.ndarray  # (B, N) bool: item still on the board
     known: np.ndarray  # (B, NUM_TYPES) bool: type's current value revealed
     values: np.ndarray  # (B, NUM_TYPES) float64: hidden current values
@@ -116,7 +119,7 @@ class State:
             self.__dict__.update(_record_views(self.record))
 
 
-def init_state(layout: Layout, maps: Sequence[Map]) -> State:
+def init_state(layout: Layout, maps: Sequence[Map] | MapBatch) -> State:
     """A fresh batch with one slot per map, every episode at its start."""
     if not maps:
         raise ValueError("init_state needs at least one map")
@@ -128,7 +131,7 @@ def init_state(layout: Layout, maps: Sequence[Map]) -> State:
         slots=np.zeros(b, SLOT_DTYPE),
         item_cells=np.zeros((b, n), np.int64),
         item_types=np.zeros((b, n), np.int64),
-        cell_item=np.full((b, cells), -1, np.int64),
+        cell_item=np.full((b, cells), -1, CELL_ITEM_DTYPE),
         present=np.ones((b, n), bool),
         known=np.zeros((b, NUM_TYPES), bool),
         values=np.zeros((b, NUM_TYPES), np.float64),
@@ -138,8 +141,14 @@ def init_state(layout: Layout, maps: Sequence[Map]) -> State:
     return state
 
 
-def reset_slots(state: State, slots: np.ndarray | Sequence[int], maps: Sequence[Map]) -> None:
-    """Start a new episode in each of ``slots`` on the matching map."""
+def reset_slots(
+    state: State, slots: np.ndarray | Sequence[int], maps: Sequence[Map] | MapBatch
+) -> None:
+    """Start a new episode in each of ``slots`` on the matching map (``maps`` a sequence of
+    ``Map`` or one :class:`~benchmark.maps.generator.MapBatch`, whose slots must differ)."""
+    if isinstance(maps, MapBatch):
+        _reset_from_batch(state, np.asarray(slots, np.int64), maps)
+        return
     layout = state.layout
     for slot, m in zip(np.asarray(slots).tolist(), maps, strict=True):
         if m.layout != layout.name or m.item_cells.shape != (layout.board.num_items,):
@@ -155,6 +164,35 @@ def reset_slots(state: State, slots: np.ndarray | Sequence[int], maps: Sequence[
         state.known[slot] = False
         state.values[slot] = m.values
         state.history[slot] = m.history
+
+
+def _reset_from_batch(state: State, slots: np.ndarray, batch: MapBatch) -> None:
+    """:func:`reset_slots` from the arrays of a batch of maps, a numpy operation per field."""
+    layout = state.layout
+    if batch.layout.name != layout.name or batch.item_cells.shape[1:] != (layout.board.num_items,):
+        raise ValueError(f"maps of layout {batch.layout.name!r} given to a {layout.name!r} batch")
+    if slots.shape != (len(batch),):
+        raise ValueError(f"{len(batch)} maps for {slots.size} slots")
+    if len(np.unique(slots)) != len(slots):
+        raise ValueError("a batch of maps resets each slot once")
+    if batch.seeds.dtype != np.int64:  # a seed from 2**63 on: the batch holds Python ints
+        big = next(seed for seed in batch.seeds.tolist() if seed >= SEED_LIMIT)
+        raise ValueError(f"map seed {big} does not fit the state's int64 (seeds < 2**63)")
+    s = state.slots
+    s["seed"][slots] = batch.seeds
+    s["pos"][slots] = s["start"][slots] = batch.start_cells
+    s["steps"][slots] = s["recalls"][slots] = 0
+    s["inventory"][slots] = 0.0
+    s["done"][slots] = False
+    state.item_cells[slots] = batch.item_cells
+    state.item_types[slots] = layout.board.item_types
+    state.cell_item[slots] = -1
+    n = batch.item_cells.shape[1]
+    state.cell_item[slots[:, None], batch.item_cells] = np.arange(n)
+    state.present[slots] = True
+    state.known[slots] = False
+    state.values[slots] = batch.values
+    state.history[slots] = batch.history
 
 
 def step(state: State, actions: np.ndarray) -> np.ndarray:

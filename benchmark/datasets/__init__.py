@@ -1,8 +1,9 @@
 """Expert demonstration datasets: ids and cache, build, store, load, verify, mirror, export.
 
 One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v0``; episode ``i``
-plays the map of training seed ``i``. A dataset is ``steps.parquet``, ``episodes.parquet`` and
-``metadata.json`` (see :mod:`benchmark.datasets.builder` for the columns):
+plays the map of training seed ``i``. A dataset is a folder of ``metadata.json``, its card and a
+folder of Parquet parts per table, ``steps/part-NNNNN.parquet`` and ``episodes/part-NNNNN.parquet``
+(see :mod:`benchmark.datasets.builder` for the columns):
 
 - :mod:`~benchmark.datasets.spec`: ids, seeds, the cache and the committed cards' folder;
 - :mod:`~benchmark.datasets.builder`: experts as batched policies played on the core, the tables,
@@ -30,8 +31,9 @@ from benchmark.datasets.spec import (
     DATASET_IDS,
     DEFAULT_EPISODES,
     EVAL_SEED_START,
-    FILES,
     MANIFEST,
+    STORAGE,
+    TABLES,
     TRAIN_SEEDS,
     URL_ENV,
     DatasetError,
@@ -39,6 +41,7 @@ from benchmark.datasets.spec import (
     cache_root,
     dataset_dir,
     parse_id,
+    part_name,
     resolve_ids,
 )
 from benchmark.datasets.store import content_checksum, file_sha256
@@ -51,9 +54,10 @@ __all__ = [
     "DEFAULT_EPISODES",
     "EPISODE_KEYS",
     "EVAL_SEED_START",
-    "FILES",
     "MANIFEST",
     "STEP_KEYS",
+    "STORAGE",
+    "TABLES",
     "TRAIN_SEEDS",
     "URL_ENV",
     "Dataset",
@@ -74,6 +78,7 @@ __all__ = [
     "get",
     "load",
     "parse_id",
+    "part_name",
     "plan_subgoals",
     "publish",
     "render_card",

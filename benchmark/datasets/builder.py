@@ -5,33 +5,40 @@ One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v0`` 
 are always drawn from the *training* range ``0 .. 999_999`` (:data:`TRAIN_SEEDS`), disjoint from
 the evaluation sets, whose seeds start at :data:`EVAL_SEED_START`.
 
-A dataset is two Parquet files and a ``metadata.json`` in the cache
-(``<cache>/datasets/<layout>/<expert>-v0/``; ``<cache>`` is the platformdirs user cache dir of
-``recallgrid``, or ``$RECALLGRID_CACHE``):
+A dataset is a folder in the cache (``<cache>/datasets/<layout>/<expert>-v0/``; ``<cache>`` is
+the platformdirs user cache dir of ``recallgrid``, or ``$RECALLGRID_CACHE``) holding
+``metadata.json``, the card ``README.md`` and one folder of Parquet parts per table, part ``k``
+holding episodes ``k * CHUNK_EPISODES ..`` (so ``pyarrow.dataset.dataset(folder / "steps")``,
+``pandas.read_parquet`` and DuckDB's ``read_parquet('steps/*.parquet')`` read a whole table, in
+episode order):
 
-- ``steps.parquet``: one row per step, ordered by (episode_id, step). Row ``k`` of an episode is:
-  saw ``observation``, did ``action``, got ``reward``; ``inventory`` is after the step.
-  The observation is a struct column with one field per :func:`observation_space` key that a
-  step can change (:data:`STEP_KEYS`), each a (nested) fixed-size list with the space's dtype.
-- ``episodes.parquet``: one row per episode, with its ``constant_observation`` (the keys fixed by
-  the map, :data:`EPISODE_KEYS`: walls, item positions and types, histories, start, goal; stored
-  once instead of at every step) and its ``final_observation`` (after the last step).
+- ``steps/part-NNNNN.parquet``: one row per step, ordered by (episode_id, step). Row ``k`` of an
+  episode is: saw ``observation``, did ``action``, got ``reward``; ``inventory`` is after the
+  step. The observation is a struct column with one field per :func:`observation_space` key
+  that a step can change (:data:`STEP_KEYS`), each a (nested) fixed-size list with the space's
+  dtype.
+- ``episodes/part-NNNNN.parquet``: one row per episode, with its ``constant_observation`` (the
+  keys fixed by the map, :data:`EPISODE_KEYS`: walls, item positions and types, histories,
+  start, goal; stored once instead of at every step) and its ``final_observation`` (after the
+  last step).
 
-:meth:`Dataset.step_arrays`, :meth:`Dataset.iter_episodes` and the exports put the two parts
+:meth:`Dataset.step_arrays`, :meth:`Dataset.iter_episodes` and the exports put the two tables
 together: every key of the observation at every step.
 
 ``metadata.json`` (the committed copy lives in ``datasets/<layout>/<expert>-v0/``, next to its
 generated ``README.md`` card) holds the spaces, the env spec, the seeds, the expert's scores,
-reference min/max scores, versions, row counts, each file's SHA-256 and a *content* checksum per
-file: SHA-256 over a canonical serialisation of the column values, so it does not change with
-the Parquet writer's version. Heavy optional imports (pooch, requests, minari, mcap) stay inside
-the functions that need them.
+reference min/max scores, versions, each table's rows, parts and column types, and per part
+file its rows, episodes, SHA-256 and a *content* checksum: SHA-256 over a canonical
+serialisation of the column values, so it does not change with the Parquet writer's version.
+Heavy optional imports (pooch, requests, minari, mcap) stay inside the functions that need them.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,24 +59,29 @@ from benchmark.datasets.spec import (
     PLAN_THREADS,
     RANDOM_POLICY_SEED,
     REFERENCE_EPISODES,
+    STORAGE,
+    TABLES,
     TRAIN_SEEDS,
     DatasetError,
     DatasetSpec,
     dataset_dir,
     layout_of,
     parse_id,
+    part_name,
     versions,
 )
 from benchmark.datasets.store import (
-    content_checksum,
-    file_sha256,
+    check_written,
     observations_to_arrow,
+    replace_folder,
+    serialise_space,
+    staging_folder,
     type_name,
-    write_parquet,
+    write_part,
     write_text,
 )
 from benchmark.envs.registration import env_id
-from benchmark.executor import get_executor
+from benchmark.executor import Executor, get_executor
 from benchmark.experts import greedy_choice, optimal_plans
 from benchmark.experts.rollout import BatchPolicy
 from benchmark.maps.generator import Map, generate_maps
@@ -310,12 +322,47 @@ def _episode_tables(
     return steps, episodes, optimal_returns, ref_min
 
 
-def _build_chunk(
-    job: tuple[str, str, int, int, int],
-) -> tuple[pa.Table, pa.Table, np.ndarray, float | None]:
-    layout_name, expert, first, count, reference = job
+def _build_part(job: tuple[str, str, int, int, int, int, str]) -> dict[str, Any]:
+    """One unit of work, run by a worker: play the episodes of one part, write its steps and
+    episodes parts into the staging folder, and return only what the driver needs (the files'
+    entries, the columns' types, sums of the scores, the reference score if played here)."""
+    layout_name, expert, index, first, count, reference, staging = job
     seeds = np.arange(first, first + count)
-    return _episode_tables(layout_of(layout_name), expert, seeds, reference)
+    steps, eps, optimal_returns, ref_min = _episode_tables(
+        layout_of(layout_name), expert, seeds, reference
+    )
+    steps = _rebase(steps, first)
+    eps = _rebase(eps, first)
+    folder = Path(staging)
+    return {
+        "files": {
+            part_name(t, index): write_part(table, folder, part_name(t, index), first, count)
+            for t, table in (("steps", steps), ("episodes", eps))
+        },
+        "columns": {t: _columns(table) for t, table in (("steps", steps), ("episodes", eps))},
+        "sums": {
+            "success": int(np.sum(eps.column("success").to_numpy())),
+            "return": float(np.sum(eps.column("return").to_numpy())),
+            "length": int(np.sum(eps.column("length").to_numpy())),
+            "recalls": int(np.sum(eps.column("recalls").to_numpy())),
+            "optimal_return": float(np.sum(optimal_returns)),
+        },
+        "ref_min": ref_min,
+        "worker_max_rss": _max_rss(),
+    }
+
+
+def _max_rss() -> int:
+    """This process's peak resident memory in bytes (0 where it cannot be read)."""
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return 0
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # KiB on Linux
+
+
+def _columns(table: pa.Table) -> dict[str, str]:
+    return {c: type_name(table.schema.field(c).type) for c in table.column_names}
 
 
 def _rebase(table: pa.Table, offset: int) -> pa.Table:
@@ -324,39 +371,6 @@ def _rebase(table: pa.Table, offset: int) -> pa.Table:
     i = table.column_names.index("episode_id")
     ids = pa.array(table.column(i).to_numpy() + offset)
     return table.set_column(i, "episode_id", ids)
-
-
-def serialise_space(space: spaces.Space) -> dict[str, Any]:
-    """A JSON-ready description of a space (the Dict, Box, MultiBinary and Discrete we use)."""
-    if isinstance(space, spaces.Dict):
-        return {"type": "Dict", "spaces": {k: serialise_space(s) for k, s in space.spaces.items()}}
-    if isinstance(space, spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "dtype": str(space.dtype)}
-    if isinstance(space, spaces.MultiBinary):
-        return {"type": "MultiBinary", "shape": list(space.shape), "dtype": str(space.dtype)}
-    if isinstance(space, spaces.Box):
-
-        def bound(a: np.ndarray) -> Any:
-            # JSON has no infinity: write it as the string "inf" / "-inf".
-            return np.where(np.isinf(a), np.where(a > 0, "inf", "-inf"), a.astype(object)).tolist()
-
-        return {
-            "type": "Box",
-            "shape": list(space.shape),
-            "dtype": str(space.dtype),
-            "low": bound(space.low),
-            "high": bound(space.high),
-        }
-    raise TypeError(f"cannot serialise {space!r}")
-
-
-def _scores(episodes: pa.Table) -> dict[str, float]:
-    return {
-        "success_rate": float(np.mean(episodes.column("success").to_numpy())),
-        "mean_return": float(np.mean(episodes.column("return").to_numpy())),
-        "mean_length": float(np.mean(episodes.column("length").to_numpy())),
-        "mean_recalls": float(np.mean(episodes.column("recalls").to_numpy())),
-    }
 
 
 def reference_min_score(layout: Layout, episodes: int, maps: Sequence[Map] | None = None) -> float:
@@ -368,12 +382,13 @@ def reference_min_score(layout: Layout, episodes: int, maps: Sequence[Map] | Non
     return float(_returns(init_state(layout, maps), random_policy()).mean())
 
 
-def _chunks(episodes: int, workers: int | None) -> list[tuple[int, int]]:
-    """(first episode, count) of each unit of work: one batch up to CHUNK_EPISODES, split
-    evenly over several workers."""
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    size = CHUNK_EPISODES if n <= 1 else max(1, min(CHUNK_EPISODES, -(-episodes // n)))
-    return [(first, min(size, episodes - first)) for first in range(0, episodes, size)]
+def _chunks(episodes: int) -> list[tuple[int, int]]:
+    """(first episode, count) of each part: CHUNK_EPISODES episodes, the last one fewer. It
+    depends on the episode count only, so the parts are the same for any workers."""
+    return [
+        (first, min(CHUNK_EPISODES, episodes - first))
+        for first in range(0, episodes, CHUNK_EPISODES)
+    ]
 
 
 def build(
@@ -382,79 +397,105 @@ def build(
     cache_dir: str | os.PathLike[str] | None = None,
     workers: int | None = 1,
     progress: bool = False,
+    executor: str | None = None,
+    stats: dict[str, Any] | None = None,
 ) -> Path:
     """Build a dataset into the cache (deterministically); returns its folder.
 
-    The files are the same bytes whatever the chunks and workers: the chunks are joined before
-    anything is written.
+    Each part of CHUNK_EPISODES episodes is played and written by a worker (``executor``:
+    ``local`` or ``ray``, see :func:`benchmark.executor.get_executor`; None:
+    ``$RECALLGRID_EXECUTOR`` or local) into a staging folder beside the dataset's, which then
+    replaces the dataset's folder whole. The driver never holds the tables, only each part's
+    checksums and sums. The files are the same bytes for any workers and executor. ``stats``,
+    if given, gets ``parts`` and ``worker_max_rss`` (the largest peak memory a worker reported,
+    in bytes).
     """
     spec = parse_id(dataset_id)
     if not 1 <= episodes <= len(TRAIN_SEEDS):
         raise DatasetError(f"episodes must be in 1..{len(TRAIN_SEEDS)}, got {episodes}")
     layout = layout_of(spec.layout)
-    chunks = _chunks(episodes, workers)
+    chunks = _chunks(episodes)
     reference = max(1, min(episodes, REFERENCE_EPISODES))  # maps of the random policy's score
+    out = dataset_dir(spec.id, cache_dir)
+    staging = staging_folder(out)
     jobs = [
         (
             spec.layout,
             spec.expert,
+            index,
             first,
             count,
             reference if first == 0 and count >= reference else 0,
+            str(staging),
         )
-        for first, count in chunks
+        for index, (first, count) in enumerate(chunks)
     ]
     desc = f"building {spec.id}" if progress else None
-    out = dataset_dir(spec.id, cache_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metadata.json").unlink(missing_ok=True)  # written last: marks a complete dataset
-    step_parts, episode_parts, optimal_returns = [], [], []
-    ref_min = None
-    executor = get_executor(workers if len(jobs) > 1 else 1)
+    results: list[dict[str, Any]] = []
     try:
-        results = executor.map(_build_chunk, jobs, desc=desc)
-        for (first, _), (steps, eps, opt, ref) in zip(chunks, results, strict=True):
-            step_parts.append(_rebase(steps, first))
-            episode_parts.append(_rebase(eps, first))
-            optimal_returns.append(opt)
-            ref_min = ref if ref is not None else ref_min
+        for table in TABLES:
+            (staging / table).mkdir(mode=0o777)
+        pool = _executor(workers if len(jobs) > 1 else 1, executor)
+        try:
+            results = list(pool.map(_build_part, jobs, desc=desc))
+        finally:
+            pool.close()
+        by_table: dict[str, dict[str, Any]] = {t: {} for t in TABLES}
+        for r in results:
+            for name, entry in r["files"].items():
+                by_table[name.split("/")[0]][name] = entry
+        files = {name: e for t in TABLES for name, e in by_table[t].items()}
+        check_written(staging, files)
+        ref_min = next((r["ref_min"] for r in results if r["ref_min"] is not None), None)
+        if ref_min is None:  # the first part was too small to hold the reference maps
+            ref_min = reference_min_score(layout, episodes)
+        meta = _metadata(spec, layout, results, ref_min, files)
+        write_text(json.dumps(meta, indent=2) + "\n", staging / "metadata.json")
+        write_text(render_card(meta), staging / "README.md")
+        replace_folder(staging, out)
     finally:
-        executor.close()
-    tables = {
-        "steps.parquet": pa.concat_tables(step_parts).combine_chunks(),
-        "episodes.parquet": pa.concat_tables(episode_parts).combine_chunks(),
-    }
-    files = {name: _write_file(t, out / name) for name, t in tables.items()}
-    if ref_min is None:  # the first chunk was too small to hold the reference maps
-        ref_min = reference_min_score(layout, episodes)
-    eps = tables["episodes.parquet"]
-    meta = _metadata(spec, layout, eps, np.concatenate(optimal_returns), ref_min, files)
-    write_text(json.dumps(meta, indent=2) + "\n", out / "metadata.json")
-    write_text(render_card(meta), out / "README.md")
+        shutil.rmtree(staging, ignore_errors=True)
+    if stats is not None:
+        stats["parts"] = len(chunks)
+        stats["worker_max_rss"] = max(r["worker_max_rss"] for r in results)
     return out
 
 
-def _write_file(table: pa.Table, path: Path) -> dict[str, Any]:
-    """Write one Parquet file atomically; its entry of ``metadata.json``'s ``files``."""
-    write_parquet(table, path)
-    return {
-        "rows": table.num_rows,
-        "bytes": path.stat().st_size,
-        "sha256": file_sha256(path),
-        "content_sha256": content_checksum(table),
-        "columns": {c: type_name(table.schema.field(c).type) for c in table.column_names},
-    }
+def _executor(workers: int | None, backend: str | None) -> Executor:
+    """``get_executor``, with a missing Ray or an unknown backend as a ``DatasetError``."""
+    import importlib.util
+
+    try:
+        pool = get_executor(workers, backend)
+    except ValueError as e:
+        raise DatasetError(str(e)) from e
+    if type(pool).__name__ == "RayExecutor" and importlib.util.find_spec("ray") is None:
+        raise DatasetError("the ray executor needs Ray: pip install 'recallgrid[ray]'")
+    return pool
+
+
+def _fsum(results: list[dict[str, Any]], key: str) -> float:
+    return math.fsum(r["sums"][key] for r in results)
 
 
 def _metadata(
     spec: DatasetSpec,
     layout: Layout,
-    eps: pa.Table,
-    optimal_returns: np.ndarray,
+    results: list[dict[str, Any]],
     ref_min_score: float,
     files: dict[str, dict[str, Any]],
 ) -> dict[str, Any]:
-    n = eps.num_rows
+    n = sum(e["episodes"] for name, e in files.items() if name.startswith("episodes/"))
+    tables = {
+        t: {
+            "path": f"{t}/",
+            "parts": sum(1 for name in files if name.startswith(f"{t}/")),
+            "rows": sum(e["rows"] for name, e in files.items() if name.startswith(f"{t}/")),
+            "bytes": sum(e["bytes"] for name, e in files.items() if name.startswith(f"{t}/")),
+            "columns": results[0]["columns"][t],
+        }
+        for t in TABLES
+    }
     return {
         "dataset_id": spec.id,
         "dataset_version": spec.version,
@@ -471,10 +512,15 @@ def _metadata(
             "evaluation_seeds_from": EVAL_SEED_START,
         },
         "total_episodes": n,
-        "total_steps": files["steps.parquet"]["rows"],
-        "scores": _scores(eps),
+        "total_steps": tables["steps"]["rows"],
+        "scores": {
+            "success_rate": _fsum(results, "success") / n,
+            "mean_return": _fsum(results, "return") / n,
+            "mean_length": _fsum(results, "length") / n,
+            "mean_recalls": _fsum(results, "recalls") / n,
+        },
         "ref_min_score": ref_min_score,
-        "ref_max_score": float(optimal_returns.mean()),
+        "ref_max_score": _fsum(results, "optimal_return") / n,
         "reference": {
             "min": f"uniform random policy, seed {RANDOM_POLICY_SEED}, "
             f"first {min(n, REFERENCE_EPISODES)} seeds",
@@ -482,11 +528,14 @@ def _metadata(
         },
         "observation_space": serialise_space(observation_space(layout)),
         "observation_storage": {
-            "steps.parquet:observation": list(STEP_KEYS),
-            "episodes.parquet:constant_observation": list(EPISODE_KEYS),
-            "episodes.parquet:final_observation": list(STEP_KEYS),
+            "steps:observation": list(STEP_KEYS),
+            "episodes:constant_observation": list(EPISODE_KEYS),
+            "episodes:final_observation": list(STEP_KEYS),
         },
         "action_space": serialise_space(spaces.Discrete(NUM_ACTIONS)),
+        "storage": STORAGE,
+        "chunk_episodes": CHUNK_EPISODES,
+        "tables": tables,
         "files": files,
         "versions": versions(),
     }

@@ -9,6 +9,7 @@ from typing import Any
 
 from benchmark.datasets.spec import (
     CARDS_DIR,
+    CHUNK_EPISODES,
     DATASET_IDS,
     EVAL_SEED_START,
     MANIFEST,
@@ -76,13 +77,16 @@ def render_card(meta: dict[str, Any]) -> str:
         "",
         "## Sizes",
         "",
-        "| file | rows | bytes | content checksum |",
-        "|---|---:|---:|---|",
+        f"Each table is a folder of Parquet parts of {meta['chunk_episodes']:,} episodes each "
+        "(`steps/part-00000.parquet`, ...: episodes 0 .. "
+        f"{meta['chunk_episodes'] - 1:,} in the first), listed with their checksums in "
+        "`metadata.json`.",
+        "",
+        "| table | parts | rows | bytes |",
+        "|---|---:|---:|---:|",
     ]
-    for name, f in meta["files"].items():
-        lines.append(
-            f"| `{name}` | {f['rows']:,} | {f['bytes']:,} | `{f['content_sha256'][:19]}…` |"
-        )
+    for name, t in meta["tables"].items():
+        lines.append(f"| `{name}/` | {t['parts']:,} | {t['rows']:,} | {t['bytes']:,} |")
     lines += [
         "",
         "## Expert scores",
@@ -98,13 +102,13 @@ def render_card(meta: dict[str, Any]) -> str:
         "",
         "## Schema",
     ]
-    for name, f in meta["files"].items():
-        lines += ["", f"`{name}`:", "", "| column | type | meaning |", "|---|---|---|"]
+    for name, f in meta["tables"].items():
+        lines += ["", f"`{name}/`:", "", "| column | type | meaning |", "|---|---|---|"]
         for col, t in f["columns"].items():
             lines.append(f"| `{col}` | `{t}` | {_COLUMN_DOCS.get(col, '')} |")
     obs = meta["observation_space"]["spaces"]
     stored = {
-        key: f"`{column.split(':')[1]}`"
+        key: f"`{column.split(':')[0]}/` `{column.split(':')[1]}`"
         for column, keys in meta["observation_storage"].items()
         if not column.endswith("final_observation")
         for key in keys
@@ -112,8 +116,8 @@ def render_card(meta: dict[str, Any]) -> str:
     lines += [
         "",
         "Observation fields, as in `benchmark.core.observation.observation_space`. Each is stored "
-        "once: per step (`steps.parquet` `observation`) if a step can change it, else per "
-        "episode (`episodes.parquet` `constant_observation`). `Dataset.step_arrays()`, "
+        "once: per step (`steps/` `observation`) if a step can change it, else per "
+        "episode (`episodes/` `constant_observation`). `Dataset.step_arrays()`, "
         "`iter_episodes()` and the exports give every field at every step.",
         "",
         "| key | space | shape | dtype | stored in |",
@@ -133,14 +137,20 @@ def render_card(meta: dict[str, Any]) -> str:
         "ds.steps, ds.episodes  # pyarrow Tables, as stored",
         'ds.step_arrays()["observation"]  # every key, (steps, ...) arrays',
         "for episode in ds.iter_episodes(): ...",
+        "",
+        "# Or any Parquet reader, on a table's folder (ds.path / 'steps'):",
+        "import pyarrow.dataset, pandas",
+        'steps = pyarrow.dataset.dataset(ds.path / "steps").to_table()',
+        'episodes = pandas.read_parquet(ds.path / "episodes")',
         "```",
         "",
         "```sql",
-        "-- DuckDB reads the files as they are",
-        "SELECT action, count(*) FROM 'steps.parquet' GROUP BY action;",
+        "-- DuckDB, in the dataset's folder",
+        "SELECT action, count(*) FROM read_parquet('steps/*.parquet') GROUP BY action;",
         "-- every observation field of every step",
         "SELECT s.episode_id, s.step, s.observation, e.constant_observation, s.action",
-        "FROM 'steps.parquet' s JOIN 'episodes.parquet' e USING (episode_id);",
+        "FROM read_parquet('steps/*.parquet') s",
+        "JOIN read_parquet('episodes/*.parquet') e USING (episode_id);",
         "```",
         "",
         "## Versions",
@@ -183,10 +193,16 @@ def render_index(cards_dir: Path) -> str:
         "and says in one line which it did. `recallgrid datasets download ID|all` only "
         "downloads, and `build` only builds. There is no default mirror. Datasets live in the "
         "cache (platformdirs user cache dir of `recallgrid`, or `$RECALLGRID_CACHE`) under "
-        "`datasets/<layout>/<expert>-v0/`, as `steps.parquet`, `episodes.parquet`, "
-        "`metadata.json` and the card `README.md`; read one table with "
-        "`pyarrow.dataset.dataset(folder / 'steps.parquet')` (the folder holds two tables of "
-        "different schemas, and files that are not Parquet).",
+        "`datasets/<layout>/<expert>-v0/`: `metadata.json` and the card `README.md` at the top, "
+        "and one folder of Parquet parts per table, `steps/part-00000.parquet`, ... and "
+        f"`episodes/part-00000.parquet`, ..., part *k* holding the episodes from *k* × "
+        f"{CHUNK_EPISODES:,} (so "
+        "a build's parts and checksums do not depend on its workers or executor). Any Parquet "
+        "reader takes a whole table, in episode order, from its folder: "
+        "`pyarrow.dataset.dataset(folder / 'steps')`, `pandas.read_parquet(folder / 'steps')`, "
+        "DuckDB's `read_parquet('<folder>/steps/*.parquet')`. A cache of the old single-file "
+        "layout (`steps.parquet` beside `episodes.parquet`) is not read: `load` says to rebuild "
+        "it, and `get` rebuilds (or downloads) it.",
         "",
         f"Dataset seeds come from the training range {TRAIN_SEEDS.start:,} .. "
         f"{TRAIN_SEEDS.stop - 1:,}; evaluation sets use seeds from {EVAL_SEED_START:,}.",
@@ -214,16 +230,18 @@ def render_index(cards_dir: Path) -> str:
         "",
         "A mirror is one flat folder that any static HTTP server can host (`python -m "
         "http.server`, nginx, an object store, release assets). "
-        "`recallgrid datasets publish ID|all --to DIR` writes one from the cache (building "
-        "what is missing), and refuses files whose SHA-256 differs from the committed "
+        "`recallgrid datasets publish ID|all --to DIR|URI` writes one from the cache (building "
+        "what is missing) into a folder, or through `pyarrow.fs` to a URI (`s3://`, `gs://`, "
+        "`file://`), and refuses files whose SHA-256 differs from the committed "
         "`metadata.json`, since downloads refuse them too. It holds:",
         "",
-        "- each file of each dataset as `recallgrid-<layout>-<expert>-v0-<file>`, for `<file>` "
-        "in `steps.parquet` and `episodes.parquet` (e.g. "
-        "`recallgrid-maze-greedy-v0-steps.parquet`);",
+        "- each part file of each dataset as `recallgrid-<layout>-<expert>-v0-<table>-part-"
+        "NNNNN.parquet`, its path in the dataset's folder with `/` as `-` (e.g. "
+        "`recallgrid-maze-greedy-v0-steps-part-00000.parquet` is `steps/part-00000.parquet`);",
         f'- `{MANIFEST}`: `{{"format": "recallgrid-datasets-mirror", "version": 1, '
         '"assets": {<asset name>: {"dataset_id", "file", "bytes", "sha256"}}}`; '
-        "publishing more datasets into the folder adds to it.",
+        "publishing more datasets into the folder adds to it, and publishing a dataset again "
+        "drops its assets that are no longer part of it.",
         "",
         "Downloads fetch `<URL>/<asset name>` (resumed with HTTP Range requests when a "
         "transfer drops) and check each file against the SHA-256 of the committed "

@@ -1,4 +1,5 @@
-"""Loading a dataset: its episodes and steps as arrays, every observation key at every step."""
+"""Loading a dataset: its tables (the Parquet parts joined in episode order) and its episodes and
+steps as arrays, every observation key at every step."""
 
 from __future__ import annotations
 
@@ -15,8 +16,16 @@ from gymnasium import spaces
 
 from benchmark.constants import NUM_ACTIONS
 from benchmark.core.observation import observation_space
-from benchmark.datasets.mirror import get
-from benchmark.datasets.spec import FILES, DatasetError, dataset_dir, layout_of, parse_id
+from benchmark.datasets.mirror import get, is_cached
+from benchmark.datasets.spec import (
+    STORAGE,
+    TABLES,
+    DatasetError,
+    dataset_dir,
+    layout_of,
+    old_layout_message,
+    parse_id,
+)
 from benchmark.datasets.store import observations_from_arrow, read_metadata, read_parquet
 from benchmark.maps.layouts import Layout
 
@@ -147,18 +156,34 @@ def load(
     """
     spec = parse_id(dataset_id)
     folder = dataset_dir(spec.id, cache_dir)
-    if (fetch or download_missing) and not (folder / "metadata.json").is_file():
+    if (fetch or download_missing) and not is_cached(folder):
         import sys
 
         print(get(spec.id, base_url, cache_dir, progress=True).message, file=sys.stderr)
-    meta = read_metadata(folder)
+    meta = read_dataset_metadata(folder, spec.id)
     tables = {}
-    for name in FILES:
-        path = folder / name
-        if path.is_file() and path.stat().st_size != meta["files"][name]["bytes"]:
-            raise DatasetError(
-                f"{path}: {path.stat().st_size} bytes, metadata.json says "
-                f"{meta['files'][name]['bytes']} (truncated?); rebuild or download it again"
-            )
-        tables[name] = read_parquet(path)
-    return Dataset(spec.id, folder, meta, tables["steps.parquet"], tables["episodes.parquet"])
+    for table in TABLES:
+        parts = []
+        for name, entry in meta["files"].items():
+            if not name.startswith(f"{table}/"):
+                continue
+            path = folder / name
+            if path.is_file() and path.stat().st_size != entry["bytes"]:
+                raise DatasetError(
+                    f"{path}: {path.stat().st_size} bytes, metadata.json says "
+                    f"{entry['bytes']} (truncated?); rebuild or download it again"
+                )
+            parts.append(read_parquet(path))
+        tables[table] = pa.concat_tables(parts)
+    return Dataset(spec.id, folder, meta, tables["steps"], tables["episodes"])
+
+
+def read_dataset_metadata(folder: Path, dataset_id: str) -> dict[str, Any]:
+    """The metadata.json of the dataset in ``folder``; ``DatasetError`` saying to rebuild one of
+    the old single-file layout, or how to get one that is missing."""
+    if (folder / "steps.parquet").is_file() and not (folder / "steps").is_dir():
+        raise DatasetError(old_layout_message(folder, dataset_id))
+    meta = read_metadata(folder)
+    if meta.get("storage") != STORAGE:
+        raise DatasetError(old_layout_message(folder, dataset_id))
+    return meta

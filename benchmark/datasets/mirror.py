@@ -1,9 +1,9 @@
 """Getting datasets: from the cache, a mirror over HTTP (resumed with Range requests) or a local
 build, always checked against the committed checksums; and publishing a mirror.
 
-A mirror is a flat folder served by any static HTTP server: each file of a dataset as
-``recallgrid-<layout>-<expert>-v0-<file>`` (:meth:`DatasetSpec.asset_name`) and a
-``manifest.json`` listing every asset with its dataset, file, bytes and SHA-256.
+A mirror is a flat folder served by any static HTTP server: each part file of a dataset as
+``recallgrid-<layout>-<expert>-v0-<table>-part-NNNNN.parquet`` (:meth:`DatasetSpec.asset_name`)
+and a ``manifest.json`` listing every asset with its dataset, file, bytes and SHA-256.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import functools
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,14 +21,22 @@ from benchmark.datasets.cards import render_card
 from benchmark.datasets.spec import (
     CARDS_DIR,
     DEFAULT_EPISODES,
-    FILES,
     MANIFEST,
+    STORAGE,
+    TABLES,
     URL_ENV,
     DatasetError,
     dataset_dir,
     parse_id,
 )
-from benchmark.datasets.store import atomic_write, file_mode, file_sha256, write_text
+from benchmark.datasets.store import (
+    atomic_write,
+    file_mode,
+    file_sha256,
+    replace_folder,
+    staging_folder,
+    write_text,
+)
 
 
 class ResumingDownloader:
@@ -115,7 +122,13 @@ def reference_metadata(
     path = Path(cards_dir or CARDS_DIR) / spec.folder / "metadata.json"
     if not path.is_file():
         raise DatasetError(f"{path}: the dataset's reference metadata.json is missing")
-    return json.loads(path.read_text(encoding="utf-8"))
+    meta = json.loads(path.read_text(encoding="utf-8"))
+    if meta.get("storage") != STORAGE:
+        raise DatasetError(
+            f"{path}: reference metadata of the old single-file layout (no storage "
+            f"{STORAGE!r}); regenerate the cards with `recallgrid datasets build ID --write-cards`"
+        )
+    return meta
 
 
 def download(
@@ -131,8 +144,8 @@ def download(
     """Fetch a dataset's files over HTTP into the cache, each checked against the SHA-256 of
     its reference metadata.json; returns the dataset's folder.
 
-    Files are staged in a temporary folder beside the dataset and moved in only once all of
-    them match, metadata.json last; a failed or corrupt download leaves nothing behind.
+    Files are staged in a temporary folder beside the dataset, which replaces the dataset's
+    folder whole once all of them match; a failed or corrupt download leaves nothing behind.
     """
     import pooch
     import requests
@@ -143,40 +156,52 @@ def download(
     if url is None:
         raise DatasetError(NO_MIRROR)
     folder = dataset_dir(spec.id, cache_dir)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    staging = staging_folder(folder)
+    log = pooch.get_logger()
+    level = log.level
+    log.setLevel("WARNING")  # not a line per part: the bar shows the bytes of each table
     try:
         with _ByteProgress(progress) as bar:
-            for name in FILES:
-                expected = meta["files"][name]["sha256"]
-                task = bar.add(f"{spec.id} {name}", meta["files"][name]["bytes"])
+            tasks = {t: bar.add(f"{spec.id} {t}", _table_bytes(meta, t)) for t in TABLES}
+            done = dict.fromkeys(TABLES, 0)
+            for name, entry in meta["files"].items():
+                table = name.split("/")[0]
                 dl = downloader or ResumingDownloader(
                     retries=retries,
                     backoff=backoff,
-                    on_bytes=functools.partial(_bar_bytes, bar, task),
+                    on_bytes=functools.partial(_bar_bytes, bar, tasks[table], done[table]),
                 )
                 asset = f"{url}/{spec.asset_name(name)}"
+                target = staging / name
+                target.parent.mkdir(mode=0o777, exist_ok=True)
                 try:
                     pooch.retrieve(
-                        asset, known_hash=expected, fname=name, path=staging, downloader=dl
+                        asset,
+                        known_hash=entry["sha256"],
+                        fname=target.name,
+                        path=target.parent,
+                        downloader=dl,
                     )
                 except ValueError as e:
                     raise DatasetError(
                         f"{name} of {spec.id} from {asset}: SHA-256 does not match metadata.json "
-                        f"({expected}); the file was refused and removed. ({e})"
+                        f"({entry['sha256']}); the file was refused and removed. ({e})"
                     ) from e
                 except requests.RequestException as e:
                     raise DatasetError(f"{name} of {spec.id}: download failed: {e}") from e
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "metadata.json").unlink(missing_ok=True)
-        for name in FILES:
-            os.chmod(staging / name, file_mode())  # pooch's temporary files are 0600
-            os.replace(staging / name, folder / name)
-        write_text(json.dumps(meta, indent=2) + "\n", folder / "metadata.json")
-        write_text(render_card(meta), folder / "README.md")
+                os.chmod(target, file_mode())  # pooch's temporary files are 0600
+                done[table] += entry["bytes"]
+        write_text(json.dumps(meta, indent=2) + "\n", staging / "metadata.json")
+        write_text(render_card(meta), staging / "README.md")
+        replace_folder(staging, folder)
     finally:
+        log.setLevel(level)
         shutil.rmtree(staging, ignore_errors=True)
     return folder
+
+
+def _table_bytes(meta: dict[str, Any], table: str) -> int:
+    return sum(e["bytes"] for n, e in meta["files"].items() if n.startswith(f"{table}/"))
 
 
 @dataclass(frozen=True)
@@ -199,13 +224,14 @@ class Got:
         }[self.source]
 
 
-def _cached(folder: Path) -> bool:
-    """A complete dataset in ``folder``: metadata.json and files of the sizes it lists."""
+def is_cached(folder: Path) -> bool:
+    """A complete dataset of the current layout in ``folder``: metadata.json and part files of
+    the sizes it lists."""
     try:
         meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
-        return all(
-            (folder / n).is_file() and (folder / n).stat().st_size == meta["files"][n]["bytes"]
-            for n in FILES
+        return meta["storage"] == STORAGE and all(
+            (folder / n).is_file() and (folder / n).stat().st_size == e["bytes"]
+            for n, e in meta["files"].items()
         )
     except (OSError, ValueError, KeyError, TypeError):
         return False
@@ -225,7 +251,7 @@ def get(
 
     spec = parse_id(dataset_id)
     folder = dataset_dir(spec.id, cache_dir)
-    if _cached(folder):
+    if is_cached(folder):
         return Got(spec.id, folder, "cache", "")
     url = resolve_base_url(base_url)
     if url is not None:
@@ -234,15 +260,22 @@ def get(
     ref = reference_metadata(spec.id, cards_dir)
     build(spec.id, ref.get("total_episodes", DEFAULT_EPISODES), cache_dir, progress=progress)
     meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
-    differ = [
-        n for n in FILES if meta["files"][n]["content_sha256"] != ref["files"][n]["content_sha256"]
-    ]
+    differ = _content_differs(meta, ref)
     if differ:
+        more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
         raise DatasetError(
             f"{spec.id}: the local build in {folder} differs from the committed metadata.json in "
-            f"{', '.join(differ)} (content checksum); report it, with `recallgrid --version`"
+            f"{', '.join(differ[:3])}{more} (content checksum); report it, with "
+            "`recallgrid --version`"
         )
     return Got(spec.id, folder, "build", "content checksums equal those of metadata.json")
+
+
+def _content_differs(meta: dict[str, Any], ref: dict[str, Any]) -> list[str]:
+    """The files of ``meta`` whose content checksum differs from (or is absent in) ``ref``."""
+    theirs = {n: e["content_sha256"] for n, e in ref["files"].items()}
+    ours = {n: e["content_sha256"] for n, e in meta["files"].items()}
+    return [n for n in sorted(ours.keys() | theirs.keys()) if ours.get(n) != theirs.get(n)]
 
 
 def publish(
@@ -251,57 +284,135 @@ def publish(
     cache_dir: str | os.PathLike[str] | None = None,
     cards_dir: str | os.PathLike[str] | None = None,
     progress: bool = False,
-) -> Path:
-    """Write a dataset into the mirror folder ``to`` (got first, see :func:`get`) as its assets
-    and an entry of ``manifest.json``; returns the folder.
+) -> Path | str:
+    """Write a dataset into the mirror ``to`` (got first, see :func:`get`) as its assets and
+    its entries of ``manifest.json``; returns ``to`` (a Path for a folder).
 
-    Refuses files whose SHA-256 differs from the committed metadata.json: a download would
-    refuse them too.
+    ``to`` is a folder, or a URI that ``pyarrow.fs.FileSystem.from_uri`` opens (``s3://``,
+    ``gs://``, ``file://``, ...). Refuses files whose SHA-256 differs from the committed
+    metadata.json: a download would refuse them too. Entries of the dataset's earlier assets
+    (another part count, or the old single-file layout) leave the manifest, and their files go.
     """
     spec = parse_id(dataset_id)
     got = get(spec.id, None, cache_dir, cards_dir, progress=progress)
     ref = reference_metadata(spec.id, cards_dir)
-    out = Path(to)
-    out.mkdir(parents=True, exist_ok=True)
+    meta = json.loads((got.path / "metadata.json").read_text(encoding="utf-8"))
+    if set(meta["files"]) != set(ref["files"]):
+        raise DatasetError(
+            f"{got.path}: {len(meta['files'])} part files, the committed metadata.json lists "
+            f"{len(ref['files'])}; rebuild it with --episodes {ref['total_episodes']}"
+        )
     entries = {}
-    for name in FILES:
+    for name, entry in ref["files"].items():
         src = got.path / name
         sha = file_sha256(src)
-        if sha != ref["files"][name]["sha256"]:
+        if sha != entry["sha256"]:
             raise DatasetError(
                 f"{src}: SHA-256 {sha} differs from the committed metadata.json "
-                f"({ref['files'][name]['sha256']}); downloads would refuse it, so it is not "
+                f"({entry['sha256']}); downloads would refuse it, so it is not "
                 "published (was it built with other versions of pyarrow or zstd?)"
             )
-        asset = spec.asset_name(name)
-        dst = out / asset
-
-        def copy(tmp: Path, src: Path = src) -> None:
-            shutil.copyfile(src, tmp)
-
-        atomic_write(dst, copy)
-        entries[asset] = {
+        entries[spec.asset_name(name)] = {
             "dataset_id": spec.id,
             "file": name,
             "bytes": src.stat().st_size,
             "sha256": sha,
         }
-    manifest_path = out / MANIFEST
+    target = _MirrorTarget(to)
     manifest: dict[str, Any] = {"format": "recallgrid-datasets-mirror", "version": 1, "assets": {}}
-    if manifest_path.is_file():
+    old_text = target.read_text(MANIFEST)
+    if old_text is not None:
         try:
-            old = json.loads(manifest_path.read_text(encoding="utf-8"))
-            manifest["assets"].update(old.get("assets", {}))
+            manifest["assets"].update(json.loads(old_text).get("assets", {}))
         except ValueError as e:
-            raise DatasetError(f"{manifest_path}: not valid JSON: {e}") from e
+            raise DatasetError(f"{target.where(MANIFEST)}: not valid JSON: {e}") from e
+    stale = [
+        a
+        for a, e in manifest["assets"].items()
+        if isinstance(e, dict) and e.get("dataset_id") == spec.id and a not in entries
+    ]
+    for asset, entry in entries.items():
+        target.copy_in(got.path / entry["file"], asset)
+    for asset in stale:
+        del manifest["assets"][asset]
     manifest["assets"].update(entries)
     manifest["assets"] = dict(sorted(manifest["assets"].items()))
-    write_text(json.dumps(manifest, indent=2) + "\n", manifest_path)
-    return out
+    target.write_text(MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    for asset in stale:
+        target.delete(asset)
+    return target.result
 
 
-def _bar_bytes(bar: _ByteProgress, task: int, done: int, total: int | None) -> None:
-    bar.update(task, done)
+class _MirrorTarget:
+    """A mirror's flat folder: local (files written atomically) or behind a URI that pyarrow's
+    filesystems open (written in place; the manifest last)."""
+
+    def __init__(self, to: str | os.PathLike[str]) -> None:
+        text = os.fspath(to)
+        self.uri = text if "://" in text else None
+        self.result: Path | str = Path(text) if self.uri is None else text
+        if self.uri is None:
+            self.root = Path(text)
+            self.root.mkdir(parents=True, exist_ok=True)
+            return
+        import pyarrow as pa
+        import pyarrow.fs as pafs
+
+        try:
+            self.fs, self.path = pafs.FileSystem.from_uri(self.uri)
+            self.fs.create_dir(self.path, recursive=True)
+        except (pa.ArrowException, OSError, ValueError) as e:
+            raise DatasetError(f"--to {self.uri}: cannot open it as a mirror: {e}") from e
+
+    def where(self, name: str) -> str:
+        return str(self.root / name) if self.uri is None else f"{self.uri.rstrip('/')}/{name}"
+
+    def read_text(self, name: str) -> str | None:
+        if self.uri is None:
+            path = self.root / name
+            return path.read_text(encoding="utf-8") if path.is_file() else None
+        import pyarrow.fs as pafs
+
+        full = f"{self.path.rstrip('/')}/{name}"
+        if self.fs.get_file_info(full).type != pafs.FileType.File:
+            return None
+        with self.fs.open_input_stream(full) as f:
+            return bytes(f.read()).decode("utf-8")
+
+    def copy_in(self, src: Path, name: str) -> None:
+        if self.uri is None:
+
+            def copy(tmp: Path) -> None:
+                shutil.copyfile(src, tmp)
+
+            atomic_write(self.root / name, copy)
+            return
+        with (
+            open(src, "rb") as f,
+            self.fs.open_output_stream(f"{self.path.rstrip('/')}/{name}") as out,
+        ):
+            shutil.copyfileobj(f, out, 1 << 20)
+
+    def write_text(self, name: str, text: str) -> None:
+        if self.uri is None:
+            write_text(text, self.root / name)
+            return
+        with self.fs.open_output_stream(f"{self.path.rstrip('/')}/{name}") as out:
+            out.write(text.encode("utf-8"))
+
+    def delete(self, name: str) -> None:
+        if self.uri is None:
+            (self.root / name).unlink(missing_ok=True)
+            return
+        import pyarrow.fs as pafs
+
+        full = f"{self.path.rstrip('/')}/{name}"
+        if self.fs.get_file_info(full).type == pafs.FileType.File:
+            self.fs.delete_file(full)
+
+
+def _bar_bytes(bar: _ByteProgress, task: int, base: int, done: int, total: int | None) -> None:
+    bar.update(task, base + done)
 
 
 class _ByteProgress:

@@ -26,11 +26,15 @@ CHUNK_EPISODES = 1_000  # most episodes per unit of work (batched together)
 # the benchmark is shared with other work, where a second thread was measured to gain nothing
 # (nor did overlapping the search or the Parquet writes with the rest on threads).
 PLAN_THREADS = 1
-FILES = ("steps.parquet", "episodes.parquet")
+TABLES = ("steps", "episodes")  # one folder of Parquet parts each, in the dataset's folder
+# metadata.json's "storage" of the layout above; a dataset without it is of the old single-file
+# layout (steps.parquet beside episodes.parquet), which is rebuilt rather than read.
+STORAGE = "parquet-parts-v1"
 CACHE_ENV = "RECALLGRID_CACHE"
 URL_ENV = "RECALLGRID_DATASETS_URL"
-# There is no default mirror: a mirror is flat, <base>/recallgrid-<layout>-<expert>-v0-<file>,
-# beside a manifest of every asset's size and SHA-256 (see benchmark.datasets.mirror).
+# There is no default mirror: a mirror is flat, <base>/recallgrid-<layout>-<expert>-v0-<table>-
+# part-NNNNN.parquet, beside a manifest of every asset's size and SHA-256 (see
+# benchmark.datasets.mirror).
 MANIFEST = "manifest.json"
 # The committed cards and manifests: datasets/ in a checkout, benchmark.dataset_cards in a wheel.
 CARDS_DIR = Path(str(importlib.resources.files("benchmark.dataset_cards")))
@@ -59,8 +63,22 @@ class DatasetSpec:
         return Path(self.layout) / f"{self.expert}-v{self.version}"
 
     def asset_name(self, file: str) -> str:
-        """The release asset name of one of its files."""
-        return f"{NAMESPACE}-{self.layout}-{self.expert}-v{self.version}-{file}"
+        """The release asset name of one of its files (``steps/part-00000.parquet`` is
+        ``recallgrid-<layout>-<expert>-v0-steps-part-00000.parquet``)."""
+        return f"{NAMESPACE}-{self.layout}-{self.expert}-v{self.version}-{file.replace('/', '-')}"
+
+
+def part_name(table: str, index: int) -> str:
+    """Part ``index`` of ``table`` in a dataset's folder, e.g. ``steps/part-00000.parquet``."""
+    return f"{table}/part-{index:05d}.parquet"
+
+
+def old_layout_message(folder: Path, dataset_id: str) -> str:
+    """The one line telling the user to rebuild a dataset of the old single-file layout."""
+    return (
+        f"{folder}: a dataset in the old single-file layout (steps.parquet, episodes.parquet); "
+        f"rebuild it: `recallgrid datasets build {dataset_id}` (or `get` / `download`)"
+    )
 
 
 DATASET_IDS = tuple(DatasetSpec(lay, ex).id for lay in LAYOUT_NAMES for ex in EXPERTS)

@@ -1,11 +1,13 @@
-"""Storing datasets: observation spaces as Arrow types, content checksums, atomic Parquet and
-text writes, and reading Parquet back with a clear error."""
+"""Storing datasets: observation spaces as Arrow types and JSON, content checksums, atomic
+Parquet and text writes, part files and staging folders moved into place whole, and reading
+Parquet back with a clear error."""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -16,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from gymnasium import spaces
 
-from benchmark.datasets.spec import PARQUET_COMPRESSION, DatasetError
+from benchmark.datasets.spec import CACHE_ENV, PARQUET_COMPRESSION, DatasetError
 
 
 def _arrow_type(space: spaces.Space) -> pa.DataType:
@@ -138,6 +140,33 @@ def file_mode() -> int:
     return 0o666 & ~_umask()
 
 
+def staging_folder(target: Path) -> Path:
+    """A new empty folder beside ``target`` (hidden, on the same filesystem), to be moved into
+    place by :func:`replace_folder`; with the mode a plain ``mkdir`` would give it."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
+    os.chmod(staging, 0o777 & ~_umask())
+    return staging
+
+
+def replace_folder(staging: Path, target: Path) -> None:
+    """Move the complete folder ``staging`` to ``target``, replacing what was there whole: a
+    reader sees the old folder or the new one, never a mix (at worst, for an instant, none)."""
+    old = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.replace(target, old / target.name)
+    try:
+        os.replace(staging, target)
+    except BaseException:
+        if old is not None:
+            os.replace(old / target.name, target)
+        raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Write ``path`` through ``write(tmp)`` on a temporary file beside it, then rename it in;
     the file gets the mode a plain ``open`` would give it, readable by others."""
@@ -198,6 +227,63 @@ def write_text(text: str, path: Path) -> None:
         tmp.write_text(text, encoding="utf-8")
 
     atomic_write(path, write)
+
+
+def write_part(table: pa.Table, folder: Path, name: str, first: int, count: int) -> dict:
+    """Write one part atomically into ``folder``; its entry of ``metadata.json``'s ``files``."""
+    path = folder / name
+    write_parquet(table, path)
+    return {
+        "rows": table.num_rows,
+        "first_episode": first,
+        "episodes": count,
+        "bytes": path.stat().st_size,
+        "sha256": file_sha256(path),
+        "content_sha256": content_checksum(table),
+    }
+
+
+def check_written(staging: Path, files: dict[str, dict[str, Any]]) -> None:
+    """Every part the workers reported is in the staging folder, of the size they reported (a
+    Ray worker on another node writes to its own disk unless the cache is shared); anything
+    else there (the temporary file of a worker killed mid-write, then retried) is removed."""
+    for folder in {(staging / name).parent for name in files}:
+        for path in folder.iterdir():
+            if path.relative_to(staging).as_posix() not in files:
+                path.unlink()
+    for name, entry in files.items():
+        path = staging / name
+        size = path.stat().st_size if path.is_file() else None
+        if size != entry["bytes"]:
+            raise DatasetError(
+                f"{path}: written by a worker but {'missing' if size is None else f'{size} bytes'}"
+                f" here (expected {entry['bytes']}); on a cluster, put the cache "
+                f"(--cache or ${CACHE_ENV}) on a filesystem every node shares"
+            )
+
+
+def serialise_space(space: spaces.Space) -> dict[str, Any]:
+    """A JSON-ready description of a space (the Dict, Box, MultiBinary and Discrete we use)."""
+    if isinstance(space, spaces.Dict):
+        return {"type": "Dict", "spaces": {k: serialise_space(s) for k, s in space.spaces.items()}}
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "dtype": str(space.dtype)}
+    if isinstance(space, spaces.MultiBinary):
+        return {"type": "MultiBinary", "shape": list(space.shape), "dtype": str(space.dtype)}
+    if isinstance(space, spaces.Box):
+
+        def bound(a: np.ndarray) -> Any:
+            # JSON has no infinity: write it as the string "inf" / "-inf".
+            return np.where(np.isinf(a), np.where(a > 0, "inf", "-inf"), a.astype(object)).tolist()
+
+        return {
+            "type": "Box",
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+            "low": bound(space.low),
+            "high": bound(space.high),
+        }
+    raise TypeError(f"cannot serialise {space!r}")
 
 
 def read_parquet(path: Path) -> pa.Table:

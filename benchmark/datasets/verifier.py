@@ -16,8 +16,8 @@ from benchmark.core.rules import State
 from benchmark.datasets.builder import PlanPolicy, greedy_policy, plan_subgoals
 from benchmark.datasets.loader import Dataset, load
 from benchmark.datasets.progress import Progress
-from benchmark.datasets.spec import CARDS_DIR, DatasetError, parse_id
-from benchmark.datasets.store import content_checksum, file_sha256
+from benchmark.datasets.spec import CARDS_DIR, TABLES, DatasetError, parse_id
+from benchmark.datasets.store import content_checksum, file_sha256, read_parquet
 from benchmark.experts import optimal_plan
 from benchmark.experts.rollout import Rollout, run_batch
 from benchmark.maps.generator import Map, generate_map
@@ -86,23 +86,45 @@ def _verify(
         return rep
     ref_path = Path(cards_dir or CARDS_DIR) / spec.folder / "metadata.json"
     ref = json.loads(ref_path.read_text()) if ref_path.is_file() else None
-    if ref is not None and ref["total_episodes"] != ds.metadata["total_episodes"]:
-        ref = None  # a build of another size: nothing to compare its content with
-    tables = {"steps.parquet": ds.steps, "episodes.parquet": ds.episodes}
-    for name, table in tables.items():
-        f = ds.metadata["files"][name]
-        path = ds.path / name
-        got = file_sha256(path)
-        if got != f["sha256"]:
-            rep.problems.append(f"{path}: SHA-256 {got} differs from metadata.json {f['sha256']}")
-        content = content_checksum(table)
-        if content != f["content_sha256"]:
-            rep.problems.append(f"{path}: content checksum differs from metadata.json")
-        if ref is not None and content != ref["files"][name]["content_sha256"]:
-            rep.problems.append(f"{path}: content checksum differs from the card {ref_path}")
-        if table.num_rows != f["rows"]:
-            rep.problems.append(f"{path}: {table.num_rows} rows, metadata.json says {f['rows']}")
-        rep.checks.append(f"{name}: SHA-256, content checksum, {table.num_rows} rows")
+    if ref is not None and (
+        ref["total_episodes"] != ds.metadata["total_episodes"] or "storage" not in ref
+    ):
+        ref = None  # a build of another size (or an old card): nothing to compare it with
+    ref_files = ref["files"] if ref is not None else None
+    for table in TABLES:
+        names = [n for n in ds.metadata["files"] if n.startswith(f"{table}/")]
+        rows = 0
+        for name in names:
+            f = ds.metadata["files"][name]
+            path = ds.path / name
+            part = read_parquet(path)
+            rows += part.num_rows
+            got = file_sha256(path)
+            if got != f["sha256"]:
+                rep.problems.append(
+                    f"{path}: SHA-256 {got} differs from metadata.json {f['sha256']}"
+                )
+            content = content_checksum(part)
+            if content != f["content_sha256"]:
+                rep.problems.append(f"{path}: content checksum differs from metadata.json")
+            if ref_files is not None and content != ref_files.get(name, {}).get("content_sha256"):
+                rep.problems.append(f"{path}: content checksum differs from the card {ref_path}")
+            if part.num_rows != f["rows"]:
+                rep.problems.append(f"{path}: {part.num_rows} rows, metadata.json says {f['rows']}")
+        extra = sorted(
+            p.relative_to(ds.path).as_posix()
+            for p in (ds.path / table).iterdir()
+            if p.relative_to(ds.path).as_posix() not in ds.metadata["files"]
+        )
+        if extra:
+            rep.problems.append(
+                f"{ds.path / table}: files not in metadata.json (readers of the folder would "
+                f"read them too): {', '.join(extra)}"
+            )
+        rep.checks.append(
+            f"{table}: {len(names)} part{'s' if len(names) != 1 else ''}, SHA-256 and content "
+            f"checksum each, {rows} rows"
+        )
         bar.advance()
     if ref is not None:
         rep.checks.append(f"content checksums equal those of {ref_path}")

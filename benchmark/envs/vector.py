@@ -14,7 +14,7 @@ from benchmark.core.observation import observation_space, observe
 from benchmark.core.rules import State, init_state, reset_slots, step
 from benchmark.envs.env import RecallGridEnv
 from benchmark.envs.render import render_ansi, render_rgb
-from benchmark.maps.generator import generate_maps
+from benchmark.maps.generator import draw_maps
 from benchmark.maps.layouts import Layout, load_layout
 
 
@@ -101,8 +101,9 @@ class RecallGridVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before using the environment")
         return self._state
 
-    def _next_seeds(self, k: int) -> list[int]:
-        return [int(s) for s in self.np_random.integers(2**62, size=k)]
+    def _next_seeds(self, k: int) -> np.ndarray:
+        """(k,) int64: the next ``k`` map seeds from the env's generator."""
+        return self.np_random.integers(2**62, size=k)
 
     def reset(
         self,
@@ -128,8 +129,9 @@ class RecallGridVectorEnv(VectorEnv):
             super().reset()
         slots = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         chosen = [seeds[i] for i in slots]
-        drawn = iter(self._next_seeds(sum(s is None for s in chosen)))
-        maps = generate_maps(self.layout, [next(drawn) if s is None else s for s in chosen])
+        drawn = iter(self._next_seeds(sum(s is None for s in chosen)).tolist())
+        # The maps as arrays (no Map objects), which reset their slots a numpy operation a field.
+        maps = draw_maps(self.layout, [next(drawn) if s is None else s for s in chosen])
         if mask is None:
             self._state = init_state(self.layout, maps)
         else:
@@ -201,7 +203,7 @@ class RecallGridVectorEnv(VectorEnv):
 
     def _autoreset(self, slots: np.ndarray) -> None:
         """New episodes in ``slots`` on maps seeded from the env's generator, in slot order."""
-        reset_slots(self.state, slots, generate_maps(self.layout, self._next_seeds(len(slots))))
+        reset_slots(self.state, slots, draw_maps(self.layout, self._next_seeds(len(slots))))
 
     def _info(
         self, picked: np.ndarray, revealed: np.ndarray, mask: np.ndarray | None = None

@@ -41,8 +41,8 @@ def get_executor(workers: int | None = None, backend: str | None = None) -> Exec
     """An executor for ``workers`` processes (None: one per CPU; 1: this process, locally).
 
     ``backend`` is ``local`` (processes of this machine) or ``ray`` (Ray tasks: at
-    ``$RAY_ADDRESS`` if set, else on a Ray started here with ``workers`` CPUs); None reads
-    ``$RECALLGRID_EXECUTOR``, and without it, ``local``.
+    ``$RAY_ADDRESS`` if set, else on a Ray started here with ``workers`` CPUs and kept for this
+    process's later executors); None reads ``$RECALLGRID_EXECUTOR``, and without it, ``local``.
     """
     name = backend if backend is not None else (os.environ.get(ENV_VAR) or "local")
     if name not in BACKENDS:

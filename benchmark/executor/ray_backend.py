@@ -1,8 +1,9 @@
 """The Ray backend of the executor: one Ray task per item, on a local Ray or a cluster.
 
 It connects to the cluster at ``$RAY_ADDRESS`` when that is set, and otherwise starts a Ray of
-its own on this machine (shut down again by ``close()``). Ray is imported only here, when this
-backend is asked for (``pip install recallgrid[ray]``).
+its own on this machine, kept for every later executor of this process that asks for as many
+CPUs (starting one costs seconds) and shut down when the process exits. Ray is imported only
+here, when this backend is asked for (``pip install recallgrid[ray]``).
 
 Each task runs ``fn(item)`` in a Ray worker process, which keeps what it loads from one task to
 the next, as a local worker does. A task whose worker dies (killed, out of memory, its node
@@ -14,6 +15,7 @@ alike.
 
 from __future__ import annotations
 
+import atexit
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
@@ -25,6 +27,7 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 MAX_RETRIES = 3  # attempts after the first, for a task whose worker died
+_STARTED: dict[str, Any] = {}  # the Ray this process started, while it runs: cpus, address
 
 
 def _ray() -> Any:
@@ -46,21 +49,21 @@ class RayExecutor:
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers
-        self._started = False  # whether close() should shut down the Ray this started
         self._task: Any = None  # _call as a Ray remote function, once connected
 
     def _connect(self) -> Any:
         ray = _ray()
+        cpus = self.workers or os.cpu_count() or 1
+        if not ray.is_initialized() or _STARTED.get("address") != _address(ray):
+            _STARTED.clear()  # ours was shut down by someone else (who may have started theirs)
+        elif _STARTED["cpus"] != cpus:
+            _shutdown()  # this process's own Ray, of another size
         if not ray.is_initialized():
             if os.environ.get("RAY_ADDRESS"):
                 ray.init(address=os.environ["RAY_ADDRESS"])
             else:
-                ray.init(
-                    address="local",
-                    num_cpus=self.workers or os.cpu_count() or 1,
-                    include_dashboard=False,
-                )
-                self._started = True
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False)
+                _STARTED.update(cpus=cpus, address=_address(ray))
         return ray
 
     def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> Iterator[R]:
@@ -72,10 +75,24 @@ class RayExecutor:
         return _progress(_gathered(ray, refs), len(refs), desc)
 
     def close(self) -> None:
+        """Forget the remote function; a Ray this process started is kept until it exits."""
         self._task = None
-        if self._started:
-            _ray().shutdown()
-            self._started = False
+
+
+def _address(ray: Any) -> str | None:
+    return ray.get_runtime_context().gcs_address if ray.is_initialized() else None
+
+
+def _shutdown() -> None:
+    """Shut down the Ray this process started, if it still runs."""
+    if _STARTED:
+        ray = _ray()
+        if _STARTED.pop("address") == _address(ray):
+            ray.shutdown()
+        _STARTED.clear()
+
+
+atexit.register(_shutdown)
 
 
 def _call(fn: Callable[[T], R], item: T) -> R:

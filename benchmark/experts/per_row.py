@@ -37,7 +37,7 @@ class PerRow:
 
     def act_batch(self, observations: dict[str, np.ndarray]) -> np.ndarray:
         steps = np.asarray(observations["steps"], np.int64).reshape(len(self._rows))
-        for b in np.flatnonzero(steps != self._steps):
+        for b in np.flatnonzero(steps != self._steps).tolist():
             policy = self._rows[b]
             self._actions[b] = policy.act(_row(observations, b))
             subgoal = getattr(policy, "subgoal", None)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -94,57 +96,153 @@ def generate_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> list[Map
     """``[generate_map(layout, s) for s in seeds]``: every seed draws from its own stream, and
     the value processes and feasibility tests run on all maps at once, one round of resampling
     at a time."""
-    seeds = [_check_seed(s) for s in seeds]
+    return draw_maps(layout, seeds).maps()
+
+
+@dataclass(frozen=True, eq=False)
+class MapBatch:
+    """Maps of one layout as arrays, row ``i`` holding map ``i``'s fields (as :meth:`maps`
+    gives them): what a batched state is reset from without a ``Map`` object per map."""
+
+    layout: Layout
+    seeds: np.ndarray  # (n,) int64, or object holding Python ints for seeds from 2**63
+    start_cells: np.ndarray  # (n,) int64
+    item_cells: np.ndarray  # (n, num_items) int64, read-only
+    processes: np.ndarray  # (n, NUM_TYPES) int64: index into values.PROCESSES
+    levels: np.ndarray  # (n, NUM_TYPES) float64
+    sequences: np.ndarray  # (n, NUM_TYPES, history_length + 1): history, then the current value
+    attempts: np.ndarray  # (n,) int64
+
+    def __len__(self) -> int:
+        return len(self.start_cells)
+
+    @property
+    def history(self) -> np.ndarray:
+        """(n, NUM_TYPES, history_length) the visible past values, oldest first."""
+        return self.sequences[:, :, : self.layout.history_length]
+
+    @property
+    def values(self) -> np.ndarray:
+        """(n, NUM_TYPES) the hidden current values."""
+        return self.sequences[:, :, self.layout.history_length]
+
+    def maps(self) -> list[Map]:
+        """One ``Map`` per row."""
+        layout, h = self.layout, self.layout.history_length
+        values = self.values.copy()
+        values.setflags(write=False)
+        cells = (
+            [layout.board.item_cells] * len(self)
+            if not layout.random_item_positions
+            else list(self.item_cells)
+        )
+        return [
+            Map(
+                layout=layout.name,
+                layout_version=layout.version,
+                seed=seed,
+                start_cell=start,
+                item_cells=cells_,
+                item_types=layout.board.item_types,
+                processes=procs_,
+                levels=levels_,
+                history=seqs_[:, :h],
+                values=values_,
+                attempts=tries,
+            )
+            for seed, start, cells_, procs_, levels_, seqs_, values_, tries in zip(
+                self.seeds.tolist(),
+                self.start_cells.tolist(),
+                cells,
+                self.processes,
+                self.levels,
+                self.sequences,
+                values,
+                self.attempts.tolist(),
+                strict=True,
+            )
+        ]
+
+
+def draw_maps(layout: Layout, seeds: Sequence[int] | np.ndarray) -> MapBatch:
+    """The maps of ``seeds`` as one :class:`MapBatch` (see :func:`generate_map` for the
+    stream). The streams are numpy's ``PCG64(seed)``, drawn by compiled code that gives numpy's
+    ``Generator`` draws to the bit (:mod:`.stream_kernels`), in one call for all maps."""
+    from benchmark.maps import stream_kernels as kernels
+
+    seeds = _check_seeds(seeds)
     board, n_maps = layout.board, len(seeds)
-    rngs = [np.random.Generator(np.random.PCG64(s)) for s in seeds]
-    if layout.random_start:
-        free = board.free_cells  # what rng.choice(free) draws
-        starts = [int(free[r.integers(0, len(free))]) for r in rngs]
-    else:
-        starts = [board.start_cell] * n_maps
+    streams = _streams(seeds)
     if layout.random_item_positions:
-        cells = np.union1d(board.free_cells, board.item_cells)
-        item_cells = []
-        for r, start in zip(rngs, starts, strict=True):
-            picked = r.choice(cells[cells != start], size=board.num_items, replace=False)
-            item_cells.append(np.sort(picked))
-            item_cells[-1].setflags(write=False)
+        starts, item_cells = _draw_positions(layout, seeds, streams)
     else:
-        item_cells = [board.item_cells] * n_maps
+        if layout.random_start:
+            starts = np.empty(n_maps, np.int64)
+            kernels.draw_starts(streams, board.free_cells.astype(np.int64), starts)  # rng.choice
+        else:
+            starts = np.full(n_maps, board.start_cell, np.int64)
+        item_cells = np.broadcast_to(board.item_cells, (n_maps, board.num_items))
     if not layout.random_item_values:
-        rngs = [np.random.Generator(np.random.PCG64(FIXED_VALUE_SEED)) for _ in seeds]
-    procs, levels, seqs, attempts = _draw_values(layout, rngs, seeds)
+        streams = np.tile(_streams(np.array([FIXED_VALUE_SEED])), (n_maps, 1))
+    procs, levels, seqs, attempts = _draw_values(layout, streams, seeds)
     global_procs = layout.value_processes.ids[procs]
-    h = layout.history_length
-    values = seqs[:, :, h].copy()
-    for arr in (seqs, values, levels):
+    for arr in (seqs, levels):
         arr.setflags(write=False)  # and so every map's views of them
-    return [
-        Map(
-            layout=layout.name,
-            layout_version=layout.version,
-            seed=seed,
-            start_cell=start,
-            item_cells=cells_,
-            item_types=board.item_types,
-            processes=procs_,
-            levels=levels_,
-            history=seqs_[:, :h],
-            values=values_,
-            attempts=tries,
-        )
-        for seed, start, cells_, procs_, levels_, seqs_, values_, tries in zip(
-            seeds,
-            starts,
-            item_cells,
-            global_procs,
-            levels,
-            seqs,
-            values,
-            attempts.tolist(),
-            strict=True,
-        )
-    ]
+    return MapBatch(layout, seeds, starts, item_cells, global_procs, levels, seqs, attempts)
+
+
+def _check_seeds(seeds: Sequence[int] | np.ndarray) -> np.ndarray:
+    """The seeds as an int64 array, or an object array of Python ints if one is 2**63 or more."""
+    if isinstance(seeds, np.ndarray) and seeds.dtype == np.int64 and seeds.ndim == 1:
+        if len(seeds) and seeds.min() < 0:
+            _check_seed(int(seeds.min()))
+        return seeds.copy()
+    checked = [_check_seed(s) for s in seeds]
+    if checked and max(checked) >= 2**63:
+        return np.array(checked, object)
+    return np.array(checked, np.int64)
+
+
+def _streams(seeds: np.ndarray) -> np.ndarray:
+    """(n, 6) uint64: each seed's ``PCG64(seed)`` as :mod:`.stream_kernels` steps it."""
+    from benchmark.maps import stream_kernels as kernels
+
+    streams = np.zeros((len(seeds), 6), np.uint64)
+    if seeds.dtype == np.int64:
+        kernels.seed_streams(seeds, streams)
+        return streams
+    for i, seed in enumerate(seeds.tolist()):
+        streams[i] = _stream_of(np.random.PCG64(seed))
+    return streams
+
+
+def _stream_of(bit_generator: np.random.PCG64) -> list[int]:
+    state = bit_generator.state
+    s, inc = state["state"]["state"], state["state"]["inc"]
+    mask = 2**64 - 1
+    return [s >> 64, s & mask, inc >> 64, inc & mask, state["has_uint32"], state["uinteger"]]
+
+
+def _draw_positions(
+    layout: Layout, seeds: np.ndarray, streams: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random start (if the layout has one) and item cells, drawn by numpy's ``Generator`` on
+    each stream, which then goes on from where they left it."""
+    board = layout.board
+    free = board.free_cells
+    cells = np.union1d(board.free_cells, board.item_cells)
+    starts = np.full(len(seeds), board.start_cell, np.int64)
+    item_cells = np.empty((len(seeds), board.num_items), np.int64)
+    for i, seed in enumerate(seeds.tolist()):
+        bit_generator = np.random.PCG64(seed)
+        r = np.random.Generator(bit_generator)
+        if layout.random_start:
+            starts[i] = int(free[r.integers(0, len(free))])  # what rng.choice(free) draws
+        picked = r.choice(cells[cells != starts[i]], size=board.num_items, replace=False)
+        item_cells[i] = np.sort(picked)
+        streams[i] = _stream_of(bit_generator)
+    item_cells.setflags(write=False)
+    return starts, item_cells
 
 
 def _check_seed(seed: Any) -> int:
@@ -155,12 +253,21 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
+@functools.cache
+def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from benchmark.maps import stream_kernels as kernels
+
+    return kernels.ziggurat_tables()
+
+
 def _draw_values(
-    layout: Layout, rngs: list[np.random.Generator], seeds: list[int]
+    layout: Layout, streams: np.ndarray, seeds: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Each map's feasible value draws from its stream ``rngs[i]``: (maps, T) process indices
+    """Each map's feasible value draws from its stream ``streams[i]``: (maps, T) process indices
     into ``layout.processes``, (maps, T) levels, (maps, T, H + 1) sequences with the current
     values (the jackpot's included) last, and (maps,) attempts."""
+    from benchmark.maps import stream_kernels as kernels
+
     processes = layout.value_processes
     n_types, length = NUM_TYPES, layout.history_length + 1
     merton, rate = processes.merton, processes.jump_rate
@@ -168,7 +275,9 @@ def _draw_values(
     types, goal = layout.board.item_types, layout.goal_score
     present = np.unique(types) if unbalanced else types
     counts = np.bincount(types, minlength=n_types).astype(np.float64)  # items of each type
-    n_maps = len(rngs)
+    tables = _ziggurat_tables()
+    level, jackpot_range = np.array(layout.level, np.float64), np.array(layout.jackpot, np.float64)
+    n_maps = len(streams)
     pending = np.arange(n_maps)  # the maps still to draw for, in order
     for attempt in range(1, MAX_ATTEMPTS + 1):
         k = len(pending)
@@ -179,22 +288,11 @@ def _draw_values(
         z = np.zeros((k, n_types, length))
         jackpot = np.zeros(k, np.int64)
         jackpot_u = np.zeros(k)
-        for r, b in enumerate(pending.tolist()):
-            rng = rngs[b]
-            procs[r] = p = rng.integers(len(processes.names), size=n_types)
-            uniforms[r] = rng.uniform(*layout.level, size=n_types)
-            at = 0  # the types whose normals are drawn; a merton type's jumps follow its normals
-            if merton >= 0:
-                for t in [t for t, pt in enumerate(p.tolist()) if pt == merton]:
-                    rng.standard_normal(out=eps[r, at : t + 1])
-                    n_jumps[r, t] = rng.poisson(rate, length)
-                    rng.standard_normal(out=z[r, t])
-                    at = t + 1
-            if at < n_types:
-                rng.standard_normal(out=eps[r, at:])
-            if unbalanced:
-                jackpot[r] = present[rng.integers(0, len(present))]  # rng.choice(present)
-                jackpot_u[r] = rng.uniform(*layout.jackpot)
+        kernels.draw_values(
+            streams, pending, len(processes.names), level, merton, rate, math.exp(-rate),
+            present if unbalanced else np.zeros(0, np.int64), jackpot_range, tables,
+            procs, uniforms, eps, n_jumps, z, jackpot, jackpot_u,
+        )  # fmt: skip
         levels = quantise(uniforms)
         rows = k * n_types
         jumps = (n_jumps.reshape(rows, length), z.reshape(rows, length)) if merton >= 0 else ()

@@ -22,7 +22,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from benchmark.executor import get_executor
+from benchmark.executor import Executor, get_executor
 from benchmark.maps.layouts import LAYOUT_NAMES
 from benchmark.policies.submission import display_name, is_privileged, submission_sha256
 from benchmark.recording.episode import EpisodeLog
@@ -67,7 +67,7 @@ def score(
     author: str | None = None,
     code_url: str | None = None,
     force: bool = False,
-    executor: str | None = None,
+    executor: str | Executor | None = None,
 ) -> dict[str, Any]:
     """Score ``policy`` on the evaluation set of ``layout`` (or ``all``); returns the summary.
 
@@ -91,7 +91,9 @@ def score(
     that anyone can regenerate the maps and re-check every score (``recallgrid verify OUT``).
 
     ``executor`` names the backend that plays map-by-map policies (``local`` or ``ray``; None:
-    ``$RECALLGRID_EXECUTOR``, else local); the results are the same with either.
+    ``$RECALLGRID_EXECUTOR``, else local); the results are the same with either. It may also be
+    an executor the caller made (``get_executor``) and keeps open, so that several runs share
+    its workers; the caller then closes it.
     """
     layouts = list(LAYOUT_NAMES) if layout == "all" else [layout]
     for lay in layouts:
@@ -138,7 +140,11 @@ def score(
     if runner is not None and not (runner.batched and batch):
         runner.close()  # per-map play: each worker starts its own
         runner = None
-    pool = get_executor(workers, executor)
+    pool: Executor
+    if executor is None or isinstance(executor, str):
+        pool, owned = get_executor(workers, executor), True
+    else:
+        pool, owned = executor, False  # the caller's, shared with its other runs
     results = []
     try:
         for lay in layouts:
@@ -159,7 +165,8 @@ def score(
     finally:
         if runner is not None:
             runner.close()
-        pool.close()
+        if owned:
+            pool.close()
         close_runners()  # the serial executor's, kept in this process
     doc = {
         "policy": policy,
