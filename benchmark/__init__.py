@@ -5,7 +5,24 @@ Importing the package registers the gymnasium ids ``RecallGrid/<Layout>-v0``.
 
 from __future__ import annotations
 
-from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+
+def lazy_names(package: str, homes: dict[str, str]) -> Callable[[str], Any]:
+    """A package's module ``__getattr__`` that imports each name of ``homes`` (name -> module)
+    on first use, so that importing the package loads none of them."""
+
+    def __getattr__(name: str) -> Any:
+        if name not in homes:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        return getattr(importlib.import_module(homes[name]), name)
+
+    return __getattr__
+
+
+from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -19,4 +36,4 @@ def score(*args, **kwargs):
     return _score(*args, **kwargs)
 
 
-__all__ = ["ENV_LAYOUTS", "__version__", "env_id", "register_envs", "score"]
+__all__ = ["ENV_LAYOUTS", "__version__", "env_id", "lazy_names", "register_envs", "score"]

@@ -1,4 +1,4 @@
-"""Shared fixtures: a tiny hand-written layout and maps with chosen values."""
+"""Shared fixtures: a tiny hand-written layout, maps with chosen values, a local Ray."""
 
 from __future__ import annotations
 
@@ -52,3 +52,15 @@ def make_map(layout: Layout, values: list[float], seed: int = 0) -> Map:
         values=np.asarray(values, np.float64),
         attempts=1,
     )
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A Ray started here for a test module (no network, no dashboard), shut down after it."""
+    import os
+
+    ray = pytest.importorskip("ray")
+    os.environ.pop("RAY_ADDRESS", None)
+    ray.init(num_cpus=2, include_dashboard=False)
+    yield ray
+    ray.shutdown()

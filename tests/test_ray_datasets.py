@@ -4,7 +4,6 @@ the same checksums) as a serial and a two-process local build, through the API a
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -20,12 +19,7 @@ DATASET = "recallgrid/cross/greedy-v0"  # the cheapest expert and layout
 EPISODES = 2_500  # three parts: 1,000, 1,000 and 500 episodes
 
 
-@pytest.fixture(scope="module", autouse=True)
-def local_ray():
-    os.environ.pop("RAY_ADDRESS", None)
-    ray.init(num_cpus=2, include_dashboard=False)
-    yield
-    ray.shutdown()
+pytestmark = pytest.mark.usefixtures("local_ray")  # tests/conftest.py
 
 
 def _files(cache: Path) -> dict:

@@ -7,8 +7,9 @@ needs) imports without numba or gymnasium.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from benchmark import lazy_names
 
 if TYPE_CHECKING:
     from benchmark.core.interface import OBS_KEYS, check_action, record_dtype
@@ -31,10 +32,7 @@ _HOME = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_HOME[name]), name)
+__getattr__ = lazy_names(__name__, _HOME)
 
 
 __all__ = [

@@ -7,9 +7,9 @@ the layouts only, not the compiled core.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from benchmark import lazy_names
 from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs
 
 if TYPE_CHECKING:
@@ -24,10 +24,7 @@ _HOME = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_HOME[name]), name)
+__getattr__ = lazy_names(__name__, _HOME)
 
 
 __all__ = [

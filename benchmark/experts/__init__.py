@@ -6,8 +6,9 @@ The optimal expert is privileged (it reads hidden values): a reference, never a 
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from benchmark import lazy_names
 
 if TYPE_CHECKING:
     from benchmark.experts.belief import BeliefPlanner
@@ -19,26 +20,23 @@ if TYPE_CHECKING:
 
 # Each name's module, loaded on first use: a policy's process loads only the expert it runs.
 _HOME = {
-    "BeliefPlanner": "belief",
-    "GreedyExpert": "greedy",
-    "greedy_choice": "greedy",
-    "OptimalExpert": "optimal",
-    "Plans": "optimal",
-    "optimal_plan": "optimal",
-    "optimal_plans": "optimal",
-    "PerRow": "per_row",
-    "RandomPolicy": "random_policy",
-    "BatchPolicy": "rollout",
-    "Rollout": "rollout",
-    "greedy_batch": "rollout",
-    "run_batch": "rollout",
+    "BeliefPlanner": "benchmark.experts.belief",
+    "GreedyExpert": "benchmark.experts.greedy",
+    "greedy_choice": "benchmark.experts.greedy",
+    "OptimalExpert": "benchmark.experts.optimal",
+    "Plans": "benchmark.experts.optimal",
+    "optimal_plan": "benchmark.experts.optimal",
+    "optimal_plans": "benchmark.experts.optimal",
+    "PerRow": "benchmark.experts.per_row",
+    "RandomPolicy": "benchmark.experts.random_policy",
+    "BatchPolicy": "benchmark.experts.rollout",
+    "Rollout": "benchmark.experts.rollout",
+    "greedy_batch": "benchmark.experts.rollout",
+    "run_batch": "benchmark.experts.rollout",
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
+__getattr__ = lazy_names(__name__, _HOME)
 
 
 __all__ = [
