@@ -583,6 +583,26 @@ def test_publish__a_static_server_of_the_folder_is_a_mirror(
         assert D.load(did, cache).steps.equals(D.load(did, built[0]).steps)
 
 
+def test_download__from_a_hugging_face_hub_dataset_repo(
+    built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``hf://datasets/ORG/NAME@REV`` fetches the mirror's assets by their Hub ``resolve``
+    URLs, here from a Hub stand-in on 127.0.0.1 (``$HF_ENDPOINT``, as huggingface_hub reads it)
+    serving a published mirror at ``datasets/ORG/NAME/resolve/REV/``."""
+    pytest.importorskip("huggingface_hub")
+    hub = tmp_path / "hub"
+    D.publish(GREEDY, hub / "datasets" / "lab" / "recallgrid" / "resolve" / "v1", *built)
+    cache = tmp_path / "cache"
+    with _StaticServer(hub) as srv:
+        monkeypatch.setenv("HF_ENDPOINT", srv.url)
+        D.download(GREEDY, "hf://datasets/lab/recallgrid@v1", cache, built[1], backoff=0)
+        with pytest.raises(D.DatasetError, match="404"):
+            D.download(GREEDY, "hf://datasets/lab/recallgrid", tmp_path / "c2", built[1], 0, 0)
+    assert D.verify(GREEDY, cache, built[1]).ok
+    with pytest.raises(D.DatasetError, match="ORG/NAME"):
+        D.download(GREEDY, "hf://datasets/recallgrid", tmp_path / "c3", built[1])
+
+
 def test_download_all__fetches_what_is_there_and_names_the_missing(
     built: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

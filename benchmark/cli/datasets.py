@@ -97,7 +97,7 @@ def _parser() -> argparse.ArgumentParser:
         "--base-url",
         dest="base_url",
         default=None,
-        help=f"mirror URL (default: ${URL_ENV}; none: build locally)",
+        help=f"mirror URL or hf://datasets/ORG/NAME (default: ${URL_ENV}; none: build locally)",
     )
     g.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     d = sub.add_parser("download", help="download datasets from a mirror into the cache")
@@ -107,7 +107,7 @@ def _parser() -> argparse.ArgumentParser:
         "--base-url",
         dest="base_url",
         default=None,
-        help=f"mirror URL (default: ${URL_ENV}; there is no default mirror)",
+        help=f"mirror URL or hf://datasets/ORG/NAME (default: ${URL_ENV}; there is no default)",
     )
     d.add_argument(
         "--retries", type=int_range(0), default=3, help="retries per file, >= 0 (default: 3)"

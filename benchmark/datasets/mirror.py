@@ -108,6 +108,31 @@ def resolve_base_url(explicit: str | None = None) -> str | None:
     return url.rstrip("/") if url else None
 
 
+HF_SCHEME = "hf://datasets/"  # a Hugging Face Hub dataset repo: hf://datasets/ORG/NAME[@REVISION]
+
+
+def asset_url(base: str, asset: str) -> str:
+    """Where a mirror holds an asset: ``<base>/<asset>``, or for a Hugging Face Hub dataset
+    repo (``hf://datasets/ORG/NAME[@REVISION]``) the file's ``resolve`` URL at the Hub
+    (``$HF_ENDPOINT`` if set), as ``huggingface_hub`` builds it."""
+    if not base.startswith(HF_SCHEME):
+        return f"{base}/{asset}"
+    repo, _, revision = base[len(HF_SCHEME) :].partition("@")
+    if repo.count("/") != 1 or not all(repo.split("/")):
+        raise DatasetError(f"{base}: expected {HF_SCHEME}ORG/NAME[@REVISION]")
+    try:
+        from huggingface_hub import hf_hub_url
+    except ImportError:
+        raise DatasetError(
+            f"{base}: a Hugging Face Hub mirror needs huggingface_hub: "
+            "pip install 'recallgrid[hub]'"
+        ) from None
+    endpoint = os.environ.get("HF_ENDPOINT") or None
+    return hf_hub_url(
+        repo, asset, repo_type="dataset", revision=revision or None, endpoint=endpoint
+    )
+
+
 NO_MIRROR = (
     f"no dataset mirror configured: pass --from URL or set ${URL_ENV} "
     "(or `recallgrid datasets get ID` builds it locally)"
@@ -171,7 +196,7 @@ def download(
                     backoff=backoff,
                     on_bytes=functools.partial(_bar_bytes, bar, tasks[table], done[table]),
                 )
-                asset = f"{url}/{spec.asset_name(name)}"
+                asset = asset_url(url, spec.asset_name(name))
                 target = staging / name
                 target.parent.mkdir(mode=0o777, exist_ok=True)
                 try:
