@@ -247,5 +247,14 @@ def render_index(cards_dir: Path) -> str:
         "transfer drops) and check each file against the SHA-256 of the committed "
         "`metadata.json`, never against the mirror's manifest: a mirror need not be trusted.",
         "",
+        "A mirror can also be a Hugging Face Hub dataset repo, where Minari's own datasets "
+        "live: `--from hf://datasets/ORG/NAME[@REVISION]` (or "
+        f'`${URL_ENV}`; it needs `pip install "recallgrid[hub]"`) fetches each asset from '
+        "its Hub `resolve` URL, built by `huggingface_hub` (at `$HF_ENDPOINT` if set), checked "
+        "the same way. To host one, publish to a folder and upload it: `recallgrid datasets "
+        "publish all --to mirror/`, then `hf upload ORG/NAME mirror/ . --repo-type dataset`. "
+        "(The tests serve such a repo's layout from a stand-in on 127.0.0.1; the upload itself "
+        "is `huggingface_hub`'s and was not tried from here, which has no route to the Hub.)",
+        "",
     ]
     return "\n".join(lines)
