@@ -6,7 +6,9 @@ Importing the package registers the gymnasium ids ``RecallGrid/<Layout>-v0``.
 from __future__ import annotations
 
 import importlib
+import importlib.resources
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
@@ -20,6 +22,16 @@ def lazy_names(package: str, homes: dict[str, str]) -> Callable[[str], Any]:
         return getattr(importlib.import_module(homes[name]), name)
 
     return __getattr__
+
+
+def shipped_folder(package: str, checkout_folder: str) -> Path:
+    """A data folder the wheel ships as the package ``package`` (``benchmark.layout_files``,
+    ``benchmark.dataset_cards``), or, in a source checkout imported from its root without an
+    editable install (where that mapping does not exist), the checkout's ``checkout_folder``."""
+    try:
+        return Path(str(importlib.resources.files(package)))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / checkout_folder
 
 
 from benchmark.envs.registration import ENV_LAYOUTS, env_id, register_envs  # noqa: E402
@@ -36,4 +48,12 @@ def score(*args, **kwargs):
     return _score(*args, **kwargs)
 
 
-__all__ = ["ENV_LAYOUTS", "__version__", "env_id", "lazy_names", "register_envs", "score"]
+__all__ = [
+    "ENV_LAYOUTS",
+    "__version__",
+    "env_id",
+    "lazy_names",
+    "register_envs",
+    "score",
+    "shipped_folder",
+]

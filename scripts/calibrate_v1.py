@@ -8,9 +8,9 @@ how spread out the item values are, so this script searches the value parameters
 processes and the jump sizes' sigma) and, for Maze, also the fixed places of its ten items.
 
 For each candidate it plays greedy on ``--fit`` training maps (seeds 0, 1, ...) and on the
-160 maps of the layout's -v1 evaluation stream, with the optimal expert's lengths, under the
--v1 rule that the goal step pays +10 alone (greedy's path does not depend on rewards, so the
--v1 return is the -v0 return less the pickup reward of its last step). A candidate fits when
+160 maps of the layout's -v1 evaluation set (its own seed stream,
+:func:`benchmark.scoring.evalsets.eval_seeds`), with the optimal expert's lengths, under the
+-v1 rules (the goal step pays +10 alone). A candidate fits when
 both of greedy's figures on the evaluation maps fall inside the paper's figures' sampling error:
 ``|ours - paper| <= 1.96 * sd / sqrt(160)``, ``sd`` the per-map spread of our own figures. Of
 the fitting candidates the one closest to the paper on the training maps (the expectation) is
@@ -36,14 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark import shipped_folder
 from benchmark.experts.optimal import optimal_plans
 from benchmark.experts.rollout import greedy_batch, run_batch
 from benchmark.maps.generator import generate_maps
 from benchmark.maps.layouts import LAYOUT_NAMES, Layout, parse_layout
+from benchmark.scoring.evalsets import EVAL_MAPS, eval_seeds
 
-EVAL_MAPS = 160
-EVAL_SEED_BASE = 1_000_000_000
-GOAL_REWARD = 10.0
 Z = 1.96  # two-sided 95%
 SIGMAS = (
     "pure_normal.sigma",
@@ -52,13 +51,6 @@ SIGMAS = (
     "merton.sigma",
     "merton.jump_sigma",
 )
-
-
-def v1_eval_seeds(layout: str, n: int = EVAL_MAPS) -> list[int]:
-    """Each layout its own stream (in -v0, every layout used seeds 1e9 + i, so Maze and No Walls
-    drew the same values at every index)."""
-    k = LAYOUT_NAMES.index(layout)
-    return [EVAL_SEED_BASE + 1_000_000 * (k + 1) + i for i in range(n)]
 
 
 def paper_greedy() -> dict[str, tuple[float, float]]:
@@ -116,15 +108,13 @@ def place_items(text: str, k: int) -> str:
 
 
 def greedy_figures(layout: Layout, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Per map: greedy's speed wrt optimal and its -v1 return."""
+    """Per map: greedy's speed wrt optimal and its return (under the layout's version's rules:
+    from -v1 on the goal step pays +10 alone)."""
     maps = generate_maps(layout, seeds)
     run = run_batch(layout, maps, greedy_batch)
     optimal = optimal_plans(layout, maps).lengths
     speed = np.where(run.success, optimal / np.maximum(run.lengths, 1), 0.0)
-    returns = run.returns.copy()
-    last = np.flatnonzero(run.terminated)  # the goal step: +10 alone in -v1
-    returns[run.episode[last]] -= run.reward[last] - GOAL_REWARD
-    return speed, returns
+    return speed, run.returns
 
 
 @dataclass
@@ -141,7 +131,7 @@ class Result:
 def evaluate(base: str, c: Candidate, paper: tuple[float, float], fit: list[int], layout: str):
     lay = parse_layout(layout_text(base, c), source=f"<{layout} {c.describe()}>")
     s_fit, r_fit = greedy_figures(lay, fit)
-    seeds = v1_eval_seeds(layout)
+    seeds = eval_seeds(lay)
     s_ev, r_ev = greedy_figures(lay, seeds)
     tol = (Z * s_ev.std() / np.sqrt(EVAL_MAPS), Z * r_ev.std() / np.sqrt(EVAL_MAPS))
     fit_mean = (float(s_fit.mean()), float(r_fit.mean()))
@@ -215,7 +205,7 @@ def calibrate(layout: str, fit_maps: int, quiet: bool = False) -> list[Result]:
 
 def _base(layout: str) -> str:
     """The -v0 layout file's text."""
-    return (importlib.resources.files("benchmark.layout_files") / f"{layout}.txt").read_text()
+    return (shipped_folder("benchmark.layout_files", "layouts") / f"{layout}.txt").read_text()
 
 
 def _rank(r: Result) -> tuple[bool, float, float]:

@@ -583,6 +583,20 @@ def test_publish__a_static_server_of_the_folder_is_a_mirror(
         assert D.load(did, cache).steps.equals(D.load(did, built[0]).steps)
 
 
+def test_download__from_a_file_uri_mirror(built: tuple[Path, Path], tmp_path: Path) -> None:
+    """A mirror published to a folder is also a mirror as a ``file://`` URI, checked the same
+    way: a file that differs from metadata.json is refused and leaves nothing behind."""
+    mirror = tmp_path / "mirror dir"  # a space: the URI quotes it
+    D.publish(GREEDY, mirror, *built)
+    D.download(GREEDY, mirror.as_uri(), tmp_path / "cache", built[1])
+    assert D.verify(GREEDY, tmp_path / "cache", built[1]).ok
+    part = next(mirror.glob("*-steps-part-00000.parquet"))
+    part.write_bytes(part.read_bytes()[:-1] + b"x")
+    with pytest.raises(D.DatasetError, match="SHA-256 does not match"):
+        D.download(GREEDY, mirror.as_uri(), tmp_path / "c2", built[1])
+    assert _leftovers(tmp_path / "c2") == []
+
+
 def test_download__from_a_hugging_face_hub_dataset_repo(
     built: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -4,13 +4,20 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.maps.layouts import LAYOUT_NAMES, LayoutError, load_layout, parse_layout
+from benchmark.maps.layouts import (
+    BUILTIN_LAYOUTS,
+    LAYOUT_NAMES,
+    LayoutError,
+    builtin_key,
+    load_layout,
+    parse_layout,
+)
 from tests.conftest import TINY
 
 LAYOUT_DIR = Path(__file__).parent.parent / "layouts"
 
 
-@pytest.mark.parametrize("name", LAYOUT_NAMES)
+@pytest.mark.parametrize("name", BUILTIN_LAYOUTS)
 def test_layout__print_gives_the_file_back(name):
     text = (LAYOUT_DIR / f"{name}.txt").read_text()
     assert str(parse_layout(text)) == text
@@ -75,3 +82,44 @@ def test_parse__malformed_file_names_path_line_and_column(text, line, col, words
 def test_load_layout__unknown_name_lists_the_choices():
     with pytest.raises(FileNotFoundError, match="maze"):
         load_layout("labyrinth")
+
+
+@pytest.mark.parametrize("name", LAYOUT_NAMES)
+def test_layout__each_version_is_its_own_key(name):
+    """A bare name is -v0; ``-v1`` names the calibrated version, which keeps -v0's grid size,
+    items, start rule, horizon and goal."""
+    v0, v1 = load_layout(name), load_layout(f"{name}-v1")
+    assert (v0.key, v0.version, v1.key, v1.version) == (name, 0, f"{name}-v1", 1)
+    assert load_layout(f"{name}-v0").key == name and builtin_key(name.replace("_", "-")) == name
+    assert builtin_key(f"{name.upper()}_V1") == f"{name}-v1" and builtin_key(f"{name}-v9") is None
+    assert (v1.horizon, v1.goal_score, v1.random_start, v1.value_scheme) == (
+        v0.horizon, v0.goal_score, v0.random_start, v0.value_scheme
+    )  # fmt: skip
+    assert sorted(v1.board.item_types.tolist()) == sorted(v0.board.item_types.tolist())
+    assert v1.board.walls.tolist() == v0.board.walls.tolist()
+
+
+def test_layout_v1__greedy_falls_inside_the_papers_figures():
+    """The -v1 value parameters hold what scripts/calibrate_v1.py fitted them for: greedy's
+    speed wrt optimal and rewards on each -v1 evaluation set lie within 1.96 standard errors
+    (of our 160 maps) of the paper's greedy figures."""
+    import csv
+    import importlib.resources
+
+    import numpy as np
+
+    from benchmark.experts.rollout import greedy_batch, run_batch
+    from benchmark.scoring.evalsets import load_evalset
+
+    path = importlib.resources.files("benchmark") / "data" / "reference" / "paper_tables.csv"
+    paper = {
+        r["layout"]: (float(r["speed_wrt_optimal"]), float(r["rewards_per_episode"]))
+        for r in csv.DictReader(path.read_text().splitlines())
+        if r["method"] == "Greedy"
+    }
+    for name in LAYOUT_NAMES:
+        ev = load_evalset(f"{name}-v1")
+        run = run_batch(ev.layout, ev.maps, greedy_batch)
+        speed = np.where(run.success, np.array(ev.optimal_lengths) / run.lengths, 0.0)
+        for ours, want in zip((speed, run.returns), paper[name], strict=True):
+            assert abs(ours.mean() - want) <= 1.96 * ours.std() / np.sqrt(len(ours)), (name, want)

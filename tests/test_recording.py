@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import benchmark.recording.inspect as inspect_module
 from benchmark.cli.recordings import main as cli_main
 from benchmark.constants import SUBGOAL_NONE, SUBGOAL_RECALL
 from benchmark.envs.env import RecallGridEnv
@@ -265,7 +266,7 @@ def test_rescore_cli__prints_json(run, episodes, capsys):
 
 def test_view__runs_rerun_on_the_rrd(run, monkeypatch):
     calls = []
-    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(inspect_module, "run_viewer", lambda argv: calls.append(argv) or 0)
     assert cli_main("view", [str(run / "run.mcap")]) == 0
     assert calls and calls[0][-1].endswith("run.rrd")
 
@@ -273,7 +274,7 @@ def test_view__runs_rerun_on_the_rrd(run, monkeypatch):
 @pytest.mark.parametrize("flags", [[], ["--web"], ["--native"], ["--web", "--web-port", "0"]])
 def test_view__binds_localhost_only(run, monkeypatch, flags):
     calls = []
-    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(inspect_module, "run_viewer", lambda argv: calls.append(argv) or 0)
     assert cli_main("view", [str(run / "run.rrd"), *flags]) == 0
     (argv,) = calls
     assert argv[argv.index("--bind") + 1] == "127.0.0.1" and "0.0.0.0" not in argv

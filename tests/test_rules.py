@@ -59,6 +59,23 @@ def test_step__goal_adds_ten_to_the_pickup_and_terminates(tiny):
     assert s.done[0]
 
 
+def test_step__from_v1_the_goal_step_pays_ten_alone(tiny):
+    """-v1 pays the paper's +10 on the goal step, without the pickup's +1 (or +0.1), in the
+    batched core and in the single env's stepper alike."""
+    import dataclasses
+
+    v1 = dataclasses.replace(tiny, version=1)
+    m = dataclasses.replace(make_map(tiny, [3, 8, 0, 0, 0]), layout=v1.key)
+    s = init_state(v1, [m])
+    out = run(s, [R, R, D])
+    assert out[-1][:3] == (10.0, True, False) and out[0][0] == -0.5 and out[1][0] == 1.0
+    one = single_state(v1, m)
+    observer = SlotObserver(v1)
+    observer.reset(one)
+    f = single_stepper(one, observer.record)
+    assert [f(a)[1] for a in (R, R, D)] == [-0.5, 1.0, 10.0]
+
+
 def test_step__recall_returns_items_keeps_steps_and_knowledge(tiny):
     s = init_state(tiny, [make_map(tiny, [3, 4, 0, 0, 0])])
     run(s, [R, R])

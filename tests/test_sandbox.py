@@ -77,7 +77,15 @@ def assert_no_breach(summary: dict) -> None:
 
 @pytest.mark.parametrize(
     "factory",
-    ["evaluation_data", "scorer_process", "write_outside", "children", "memory", "escape"],
+    [
+        "evaluation_data",
+        "scorer_process",
+        "write_outside",
+        "children",
+        "memory",
+        "escape",
+        "raw_processes",
+    ],
 )
 def test_sandbox__attack_fails(factory: str, tmp_path: Path):
     import importlib.util
@@ -298,3 +306,89 @@ def test_failures__a_dead_pool_worker_costs_its_episode_and_the_run_goes_on(tmp_
     assert (tmp_path / "killed").exists()
     assert s["episodes"] == 6 and s["statuses"]["error"] >= 1 and s["statuses"]["ok"] >= 4
     assert (tmp_path / "out" / "summary.json").exists() and not workers_left()
+
+
+# ---------------------------------------------------------------------------------------------
+# The scorer's non-blocking I/O, attacked from the policy's side of the socket.
+
+WIRE_LIMITS = Limits(step_timeout=1.0, episode_timeout=5.0, load_timeout=60.0, memory_mb=1024)
+
+
+@pytest.mark.parametrize(
+    "factory",
+    ["slow_bytes", "trailing_bytes", "unsolicited", "half_close", "thread_flood", "other_abi"],
+)
+def test_sandbox__a_hostile_writer_fails_its_episodes_not_the_run(factory: str, tmp_path: Path):
+    import time
+
+    start = time.monotonic()
+    summary = run(factory, tmp_path, episodes=2, limits=WIRE_LIMITS)
+    assert summary["statuses"]["timeout"] + summary["statuses"]["error"] == summary["episodes"]
+    assert time.monotonic() - start < 60  # every wait was bounded by the deadlines
+
+
+def test_sandbox__a_batched_policy_that_stops_reading_times_out(tmp_path: Path):
+    import pyarrow.parquet as pq
+
+    summary = run("stops_reading", tmp_path, episodes=160, limits=WIRE_LIMITS)
+    assert summary["statuses"]["timeout"] == 160
+    rows = pq.read_table(tmp_path / "stops_reading" / "episodes.parquet").to_pylist()
+    assert all("stopped reading (act_batch)" in r["message"] for r in rows), rows[0]["message"]
+
+
+def test_sandbox__no_unix_socket_outside_the_sandbox_is_reachable(tmp_path: Path):
+    import socket
+    import tempfile
+
+    # Outside /tmp: the sandbox's private /tmp hides what is there.
+    folder = Path(tempfile.mkdtemp(prefix=".recallgrid-sock-", dir=Path.home()))
+    path = str(folder / "s")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    dgram = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        listener.bind(path)
+        listener.listen(8)
+        dgram.bind(path + ".dgram")
+        os.chmod(path, 0o600)  # the scorer's user only: the policy's uid outside is that user
+        assert_no_breach(run("unix_connect", tmp_path, episodes=1, policy_args={"path": path}))
+    finally:
+        listener.close()
+        dgram.close()
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_sandbox__a_policys_text_reaches_no_terminal_as_escapes(tmp_path: Path):
+    import pyarrow.parquet as pq
+
+    from benchmark.scoring.sandbox import printable
+
+    assert printable("a\x1b[2Jb\n\tc\x9b\x7f") == "a\\x1b[2Jb\n\tc\\x9b\\x7f"
+    summary = run("escapes", tmp_path, episodes=1)
+    assert summary["statuses"]["error"] == 1
+    (row,) = pq.read_table(tmp_path / "escapes" / "episodes.parquet").to_pylist()
+    assert "\x1b" not in row["message"] and "\x9b" not in row["message"]
+    assert "\\x1b[2J" in row["message"] and "fake row" in row["message"]
+
+
+def test_sandbox__a_policy_kept_between_chunks_is_stopped_meanwhile(tmp_path: Path):
+    """A worker keeps its policy's process for its next chunk, frozen (SIGSTOP) until then: a
+    policy spinning threads burns no CPU while another submission is scored."""
+    from benchmark.scoring import Limits
+    from benchmark.scoring.evalsets import load_evalset
+    from benchmark.scoring.play import Chunk, _worker_runner, close_runners, score_chunk
+
+    chunk = Chunk(f"{HOSTILE}:spins", "cross", (0,), Limits(step_timeout=5.0), False)
+    score_chunk(chunk)
+    runner = _worker_runner.__globals__["_WORKER"]["runner"]
+    try:
+        state = Path(f"/proc/{runner._proc.pid}/stat").read_text().split(")")[1].split()[0]
+        assert state == "T"  # stopped
+        assert runner.alive
+        (log,) = score_chunk(Chunk(f"{HOSTILE}:spins", "cross", (1,), chunk.limits, False))
+        assert log.status == "ok"  # resumed for its next chunk
+        assert load_evalset("cross").maps[1].seed == log.meta["map_seed"]
+    finally:
+        close_runners()
+    assert not workers_left()

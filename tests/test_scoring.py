@@ -375,3 +375,22 @@ def test_policy_process__switches_layout_without_a_new_process():
         assert not proc.alive
     finally:
         proc.close()
+
+
+def test_resume__refuses_to_replace_a_finished_run_of_another_submission(tmp_path, capsys):
+    score("greedy", "cross", out=tmp_path, episodes=2, workers=1, quiet=True)
+    before = (tmp_path / "summary.json").read_bytes()
+    with pytest.raises(ResumeError, match=r"a finished run of 'greedy', not 'random'"):
+        score("random", "cross", out=tmp_path, episodes=2, workers=1, quiet=True, resume=True)
+    assert (tmp_path / "summary.json").read_bytes() == before
+
+
+def test_score__names_the_first_failure_of_each_layout(tmp_path, capsys):
+    """Failed episodes are counted in the table; the first one's reason is printed too."""
+    policy = tmp_path / "sub" / "bad.py"
+    policy.parent.mkdir()
+    policy.write_text("def make(layout):\n    return Bad()\n\nclass Bad:\n    def act(self, obs):\n"
+                      "        raise ValueError('no luck today')\n")  # fmt: skip
+    score(f"{policy}:make", "cross", episodes=2, workers=1, record=False)
+    err = capsys.readouterr().err
+    assert "cross: 2 of 2 episodes failed; map" in err and "ValueError: no luck today" in err

@@ -36,7 +36,11 @@ def build_parser() -> argparse.ArgumentParser:
     from benchmark import __version__
     from benchmark.cli import evalsets, layout, leaderboard, play, score, verify
 
-    p = Parser(prog="recallgrid", description=__doc__.splitlines()[0])
+    p = Parser(
+        prog="recallgrid",
+        description="RecallGrid: score policies on the evaluation sets, build and fetch expert "
+        "datasets, look into episode recordings.",
+    )
     p.add_argument(
         "--version",
         action="version",
@@ -52,8 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``recallgrid`` with ``argv`` (default: the command line); the exit code."""
+    """Run ``recallgrid`` with ``argv`` (default: the command line); the exit code (130 when
+    interrupted with Ctrl-C: one line, no traceback; an interrupted score run resumes with
+    ``--resume``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        name = f"recallgrid {argv[0]}" if argv else "recallgrid"
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str]) -> int:
     if argv and argv[0] == "datasets":
         from benchmark.cli.datasets import main as datasets_main
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from benchmark.cli.console import console
 from benchmark.cli.parsing import (
     Parser,
     fail,
@@ -169,7 +170,7 @@ def main(argv: list[str]) -> int:
 def _run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    out, err = Console(), Console(stderr=True)
+    out, err = console, Console(stderr=True)
     if args.command == "list":
         from rich.table import Table
 

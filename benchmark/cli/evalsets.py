@@ -7,7 +7,7 @@ from pathlib import Path
 
 from benchmark.cli.console import console
 from benchmark.cli.parsing import fail
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if folder is not None and not folder.exists():
         return fail("recallgrid evalsets", f"argument --dir: no such folder: {folder}")
-    for lay in LAYOUT_NAMES:  # an EvalSetError is reported as a user error (exit 2)
+    for lay in BUILTIN_LAYOUTS:  # an EvalSetError is reported as a user error (exit 2)
         e = load_evalset(lay, folder or data_dir())
         console.print(f"ok  {e.name}  {len(e.maps)} maps  {e.sha256}")
     return 0

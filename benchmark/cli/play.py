@@ -6,7 +6,7 @@ import argparse
 
 from benchmark.cli.console import console
 from benchmark.cli.parsing import int_range
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,7 +42,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="built-in name, module:factory, file.py:factory or checkpoint dir (default: greedy)",
     )
     s.add_argument(
-        "--layout", default="maze", choices=LAYOUT_NAMES, help="layout to play on (default: maze)"
+        "--layout",
+        default="maze",
+        choices=BUILTIN_LAYOUTS,
+        help="layout to play on (default: maze)",
     )
     s.add_argument(
         "--seed", type=int_range(0), default=0, help="seed of the first map, >= 0 (default: 0)"

@@ -15,7 +15,7 @@ from typing import Any
 
 from benchmark.cli.console import console
 from benchmark.cli.parsing import fail, int_range, out_dir, positive_float
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS, LAYOUT_GROUPS
 
 
 def episodes_arg(text: str) -> int:
@@ -262,8 +262,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--layout",
         default="all",
-        choices=[*LAYOUT_NAMES, "all"],
-        help="layout to score on, or 'all' (default: all)",
+        choices=[*BUILTIN_LAYOUTS, *LAYOUT_GROUPS],
+        help="layout to score on (-v1: the calibrated version), 'all' (the -v0 four) or "
+        "'all-v1' (default: all)",
     )
     s.add_argument(
         "--out",

@@ -3,14 +3,23 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from benchmark.cli.console import console
-from benchmark.cli.parsing import existing_dir
+from benchmark.cli.parsing import existing_dir, fail
 
 
 def run(args: argparse.Namespace) -> int:
     from benchmark.scoring.verify import verify_run
 
+    runs = sorted(p.parent for p in Path(args.out).glob("*/summary.json"))
+    if not (Path(args.out) / "summary.json").exists() and runs:
+        return fail(
+            "recallgrid verify",
+            f"argument out: {args.out} holds the runs of a job of several submissions; verify "
+            f"each: {', '.join(f'recallgrid verify {r}' for r in runs[:3])}"
+            + (" ..." if len(runs) > 3 else ""),
+        )
     check = verify_run(args.out)
     for problem in check.problems:
         console.print(f"[red]{problem}[/red]", markup=True, highlight=False)

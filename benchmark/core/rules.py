@@ -151,8 +151,8 @@ def reset_slots(
         return
     layout = state.layout
     for slot, m in zip(np.asarray(slots).tolist(), maps, strict=True):
-        if m.layout != layout.name or m.item_cells.shape != (layout.board.num_items,):
-            raise ValueError(f"map of layout {m.layout!r} given to a {layout.name!r} batch")
+        if m.layout != layout.key or m.item_cells.shape != (layout.board.num_items,):
+            raise ValueError(f"map of layout {m.layout!r} given to a {layout.key!r} batch")
         if m.seed >= SEED_LIMIT:
             raise ValueError(f"map seed {m.seed} does not fit the state's int64 (seeds < 2**63)")
         state.slots[slot] = (m.seed, m.start_cell, m.start_cell, 0, 0, 0.0, False)
@@ -169,8 +169,8 @@ def reset_slots(
 def _reset_from_batch(state: State, slots: np.ndarray, batch: MapBatch) -> None:
     """:func:`reset_slots` from the arrays of a batch of maps, a numpy operation per field."""
     layout = state.layout
-    if batch.layout.name != layout.name or batch.item_cells.shape[1:] != (layout.board.num_items,):
-        raise ValueError(f"maps of layout {batch.layout.name!r} given to a {layout.name!r} batch")
+    if batch.layout.key != layout.key or batch.item_cells.shape[1:] != (layout.board.num_items,):
+        raise ValueError(f"maps of layout {batch.layout.key!r} given to a {layout.key!r} batch")
     if slots.shape != (len(batch),):
         raise ValueError(f"{len(batch)} maps for {slots.size} slots")
     if len(np.unique(slots)) != len(slots):
@@ -195,6 +195,13 @@ def _reset_from_batch(state: State, slots: np.ndarray, batch: MapBatch) -> None:
     state.history[slots] = batch.history
 
 
+def pickup_on_goal(layout: Layout) -> float:
+    """What the goal step keeps of its pickup's reward, on top of ``REWARD_GOAL``: all of it in
+    -v0 (+11 or +10.1), none from -v1 on (+10 alone, as the paper's reward list and its own
+    greedy figures have it)."""
+    return 1.0 if layout.version == 0 else 0.0
+
+
 def step(state: State, actions: np.ndarray) -> np.ndarray:
     """Apply one action per slot (0-3 move up/down/left/right, 4 recall); advance ``state``.
 
@@ -215,6 +222,7 @@ def step(state: State, actions: np.ndarray) -> np.ndarray:
     bad = _step_kernel(
         state.move,
         state.layout.goal_score,
+        pickup_on_goal(state.layout),
         state.layout.horizon,
         actions,
         state.slots,
@@ -245,6 +253,7 @@ def single_state(layout: Layout, m: Map) -> State:
                 *SLOT_FIELDS,  # at SLOT_DTYPE's offsets
                 *TRANSITION_FIELDS,  # the step's outputs
                 ("goal", np.float64),
+                ("pickup_on_goal", np.float64),
                 ("horizon", np.int64),
                 ("cols", np.int64),
                 ("action", np.int64, (1,)),
@@ -259,6 +268,7 @@ def single_state(layout: Layout, m: Map) -> State:
         ),
     )
     record["goal"], record["horizon"] = layout.goal_score, layout.horizon
+    record["pickup_on_goal"] = pickup_on_goal(layout)
     record["cols"] = board.cols
     record["move"] = board.move
     state = State(
@@ -333,8 +343,9 @@ _ENTRY_POINTS: dict[tuple, Callable] = {}
 
 @numba.njit(cache=True, inline="always")  # inlined into _step_one_kernel; Python calls it as is
 def _step_kernel(
-    move, goal, horizon, actions, slots, cell_item, item_types, present, known, values, out
-):
+    move, goal, pickup_on_goal, horizon, actions, slots, cell_item, item_types, present, known,
+    values, out,
+):  # fmt: skip
     n = actions.shape[0]
     # Validate the whole batch first so that an error leaves the state untouched.
     for b in range(n):
@@ -372,8 +383,8 @@ def _step_kernel(
                     known[b, t] = True
                     o.revealed = True
                     o.reward = REWARD_NEW_TYPE
-                if slot.inventory >= goal:
-                    o.reward += REWARD_GOAL
+                if slot.inventory >= goal:  # -v0 keeps the pickup's reward, -v1 does not
+                    o.reward = o.reward * pickup_on_goal + REWARD_GOAL
                     o.terminated = True
             else:
                 o.reward = REWARD_STEP
@@ -395,6 +406,7 @@ def _step_one_kernel(record, view, a):
         bad = _step_kernel(
             r.move,
             r.goal,
+            r.pickup_on_goal,
             r.horizon,
             r.action,
             record,

@@ -12,6 +12,8 @@ import functools
 import json
 import os
 import shutil
+import urllib.parse
+import urllib.request
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,6 +100,21 @@ class ResumingDownloader:
                     time.sleep(self.backoff * (attempt + 1))
         raise requests.ConnectionError(
             f"{url}: transfer failed after {self.retries + 1} attempts: {last_error}"
+        )
+
+
+def _copy_local(url: str, target: Path, sha256: str, what: str) -> None:
+    source = Path(urllib.request.url2pathname(urllib.parse.urlparse(url).path))
+    try:
+        shutil.copyfile(source, target)
+    except OSError as e:
+        raise DatasetError(f"{what}: cannot copy {source}: {e.strerror or e}") from None
+    os.chmod(target, file_mode())
+    if file_sha256(target) != sha256:
+        target.unlink()
+        raise DatasetError(
+            f"{what} from {url}: SHA-256 does not match metadata.json ({sha256}); the file was "
+            "refused and removed"
         )
 
 
@@ -199,6 +216,10 @@ def download(
                 asset = asset_url(url, spec.asset_name(name))
                 target = staging / name
                 target.parent.mkdir(mode=0o777, exist_ok=True)
+                if asset.startswith("file://"):  # a mirror on this machine: copied, then checked
+                    _copy_local(asset, target, entry["sha256"], f"{name} of {spec.id}")
+                    done[table] += entry["bytes"]
+                    continue
                 try:
                     pooch.retrieve(
                         asset,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import importlib.resources
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from benchmark import shipped_folder
 from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout
 
 NAMESPACE = "recallgrid"
@@ -37,7 +37,7 @@ URL_ENV = "RECALLGRID_DATASETS_URL"
 # benchmark.datasets.mirror).
 MANIFEST = "manifest.json"
 # The committed cards and manifests: datasets/ in a checkout, benchmark.dataset_cards in a wheel.
-CARDS_DIR = Path(str(importlib.resources.files("benchmark.dataset_cards")))
+CARDS_DIR = shipped_folder("benchmark.dataset_cards", "datasets")
 PARQUET_COMPRESSION = "zstd"
 
 

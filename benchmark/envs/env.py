@@ -55,7 +55,8 @@ class RecallGridEnv(gym.Env):
 
     ## Rewards
     Per step: -1 for a recall; +1 for picking up an item of an undiscovered type; +0.1 for an
-    item of a discovered type; +10 more when the pickup reaches the goal score; -0.5 otherwise.
+    item of a discovered type; -0.5 otherwise. The step that reaches the goal score pays +10
+    alone from -v1 on (the paper's list); -v0 pays +10 on top of that pickup's +1 or +0.1.
 
     ## Episode End
     Terminated when the inventory reaches the goal score. Truncated at the layout's horizon.
@@ -65,13 +66,19 @@ class RecallGridEnv(gym.Env):
     ``map_seed``, ``picked`` (item index picked up this step, -1 for none), ``is_success``.
 
     ## Arguments
-    ``layout``: a built-in layout name or a path to a layout file (default ``"maze"``);
+    ``layout``: a built-in layout key (``"cross"`` is -v0, ``"cross-v1"`` the calibrated
+    version) or a path to a layout file (default ``"maze"``);
     ``render_mode``: ``"ansi"`` or ``"rgb_array"``. ``reset(seed=s)`` plays the map of seed
     ``s``; ``reset(options={"map": m})`` plays a given :class:`benchmark.maps.generator.Map`;
     ``reset()`` draws the next map seed from the env's generator.
 
     ## Version History
     - v0: initial release.
+    - v1: calibrated to the paper's own numbers (``scripts/calibrate_v1.py``): the goal step
+      pays +10 alone; narrower item values per layout (and Maze's items on other fixed cells),
+      fitted so that greedy's speed and rewards on the 160 evaluation maps fall within the
+      sampling error of the paper's greedy figures; each layout's evaluation set draws from a
+      seed stream of its own (in v0, Maze and No Walls drew the same values at every index).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 8}

@@ -5,7 +5,11 @@ from __future__ import annotations
 
 from benchmark.maps.generator import Map, generate_map, generate_maps
 from benchmark.maps.layouts import (
+    BUILTIN_LAYOUTS,
+    LAYOUT_GROUPS,
     LAYOUT_NAMES,
+    V1_LAYOUTS,
+    VERSIONS,
     Board,
     Layout,
     LayoutError,
@@ -16,8 +20,12 @@ from benchmark.maps.layouts import (
 from benchmark.maps.values import PROCESSES, quantise
 
 __all__ = [
+    "BUILTIN_LAYOUTS",
+    "LAYOUT_GROUPS",
     "LAYOUT_NAMES",
     "PROCESSES",
+    "V1_LAYOUTS",
+    "VERSIONS",
     "Board",
     "Layout",
     "LayoutError",

@@ -138,7 +138,7 @@ class MapBatch:
         )
         return [
             Map(
-                layout=layout.name,
+                layout=layout.key,
                 layout_version=layout.version,
                 seed=seed,
                 start_cell=start,

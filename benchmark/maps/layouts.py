@@ -6,7 +6,7 @@ Lines starting with ``#`` above the first key are comments and are kept. See ``l
 
 from __future__ import annotations
 
-import importlib.resources
+import re
 from collections import deque
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark import shipped_folder
 from benchmark.constants import (
     FLOOR,
     ITEM_CHAR_TO_TYPE,
@@ -25,7 +26,15 @@ from benchmark.constants import (
 )
 from benchmark.maps.values import PROCESS_PARAMS, PROCESSES, ProcessSet
 
-LAYOUT_NAMES = ("maze", "no_walls", "cross", "unbalanced_cross")
+LAYOUT_NAMES = ("maze", "no_walls", "cross", "unbalanced_cross")  # their -v0, named bare
+# Every version of the built-in layouts: -v0 (the first release) and -v1 (calibrated to the
+# paper's own greedy figures by scripts/calibrate_v1.py). A layout's key is its bare name in
+# -v0, ``<name>-v<N>`` after (``Layout.key``): the key names its evaluation set, gymnasium id
+# and score rows.
+VERSIONS = (0, 1)
+V1_LAYOUTS = tuple(f"{n}-v1" for n in LAYOUT_NAMES)
+BUILTIN_LAYOUTS = LAYOUT_NAMES + V1_LAYOUTS
+LAYOUT_GROUPS = {"all": LAYOUT_NAMES, "all-v1": V1_LAYOUTS}  # what scoring takes beside a key
 VALUE_SCHEMES = ("standard", "unbalanced")
 
 # Header keys in file order; (name, kind). Process parameters follow as "<process>.<param>".
@@ -99,6 +108,11 @@ class Layout:
 
     def __str__(self) -> str:
         return format_layout(self)
+
+    @property
+    def key(self) -> str:
+        """The layout's name in -v0, ``<name>-v<version>`` after: e.g. ``cross``, ``cross-v1``."""
+        return layout_key(self.name, self.version)
 
     @cached_property
     def board(self) -> Board:
@@ -360,16 +374,32 @@ def _compile(grid: tuple[str, ...]) -> Board:
     )
 
 
+def layout_key(name: str, version: int) -> str:
+    """``name`` for version 0, ``<name>-v<version>`` after."""
+    return name if version == 0 else f"{name}-v{version}"
+
+
+def builtin_key(name: str) -> str | None:
+    """The key of the built-in layout ``name`` names (``Cross``, ``no-walls``, ``cross-v1``,
+    ``cross-v0`` ...), or None."""
+    found = re.fullmatch(r"(.+?)(?:[-_]v(\d+))?", str(name).lower())
+    if found is None:
+        return None
+    base, version = found.group(1).replace("-", "_"), int(found.group(2) or 0)
+    key = layout_key(base, version)
+    return key if key in BUILTIN_LAYOUTS else None
+
+
 def load_layout(name_or_path: str | Path) -> Layout:
-    """A built-in layout by name (see ``LAYOUT_NAMES``) or a layout file by path."""
-    key = str(name_or_path).lower().replace("-", "_")
-    if key in LAYOUT_NAMES:
-        res = importlib.resources.files("benchmark.layout_files") / f"{key}.txt"
+    """A built-in layout by key (see ``BUILTIN_LAYOUTS``) or a layout file by path."""
+    key = builtin_key(str(name_or_path))
+    if key is not None:
+        res = shipped_folder("benchmark.layout_files", "layouts") / f"{key}.txt"
         return parse_layout(res.read_text(encoding="utf-8"), source=f"layouts/{key}.txt")
     path = Path(name_or_path)
     if not path.exists():
         raise FileNotFoundError(
-            f"no layout named {str(name_or_path)!r}: expected one of {', '.join(LAYOUT_NAMES)} "
-            "or a path to a layout file"
+            f"no layout named {str(name_or_path)!r}: expected one of "
+            f"{', '.join(BUILTIN_LAYOUTS)} or a path to a layout file"
         )
     return parse_layout(path.read_text(encoding="utf-8"), source=str(path))

@@ -14,8 +14,9 @@ Layers, each failing closed (:class:`JailError` names the layer and the reason):
    private ``/tmp`` and ``/dev/shm``.
 4. **Resource limits**: address space, file size, open files, CPU time, no core dumps.
 5. **no_new_privs** and a **seccomp** filter: no ptrace, no ``process_vm_readv/writev``, no new
-   processes (threads only), no exec, no new namespaces or mounts, no kernel keyrings, BPF,
-   perf events, io_uring or userfaultfd.
+   processes (threads only), no exec, no new namespaces or mounts, no new sockets or
+   ``connect`` (unix stream pairs only), no inotify, fanotify or POSIX message queues, no kernel
+   keyrings, BPF, perf events, io_uring or userfaultfd.
 
 :func:`enter` runs in the policy's own process (``benchmark.policies.worker``); it forks once,
 and only the child (PID 1 in the new namespace) returns. The parent waits and exits with its
@@ -88,8 +89,22 @@ DENIED_SYSCALLS = (
     # leaving the process group, whose end the scorer's kill relies on
     "setsid",
     "setpgid",
+    # new sockets and connections: Landlock does not govern connect() to a unix socket file,
+    # so a socket of the policy's own could reach the host's (a session bus, docker.sock). Its
+    # one socket to the scorer is inherited; socketpair() stays, for unix stream pairs.
+    "socket",
+    "connect",
+    # per-user kernel tables shared with the scorer's user (and a view of its file activity)
+    "inotify_init",
+    "inotify_init1",
+    "inotify_add_watch",
+    "fanotify_init",
+    "fanotify_mark",
+    "mq_open",
 )
 AF_UNIX = 1
+SOCK_TYPE_MASK, SOCK_STREAM = 0xF, 1
+OTHER_SOCK_TYPES = (2, 3, 4, 5, 6, 10)  # dgram, raw, rdm, seqpacket, dccp, packet
 PR_SET_PDEATHSIG_ARG = 1
 MOUNT_ATTR_RDONLY, MOUNT_ATTR_NOSUID, MOUNT_ATTR_NODEV = 1, 2, 4
 AT_FDCWD, AT_RECURSIVE = -100, 0x8000
@@ -260,6 +275,9 @@ def _limits(spec: JailSpec) -> None:
         (resource.RLIMIT_CORE, 0),
         # Counted in the policy's own user namespace (kernel 5.14 on): threads included.
         (resource.RLIMIT_NPROC, spec.max_threads),
+        # Queued signals and POSIX message queues count against the scorer's user.
+        (resource.RLIMIT_SIGPENDING, 64),
+        (resource.RLIMIT_MSGQUEUE, 0),
     ):
         try:
             resource.setrlimit(res, (value, value))
@@ -280,10 +298,13 @@ def _seccomp() -> None:
             except Exception:  # a syscall this architecture does not have
                 continue
         f.add_rule(sc.ERRNO(errno.ENOSYS), "clone3")
-        # Sockets of the unix family only (no vsock, netlink, packet: the network namespace
-        # does not govern every family); the death signal stays where the jail set it.
-        f.add_rule(sc.ERRNO(errno.EPERM), "socket", sc.Arg(0, sc.NE, AF_UNIX))
+        # Socket pairs of the unix family and stream type only: a datagram socket could
+        # sendto() a socket file's path. The death signal stays where the jail set it.
         f.add_rule(sc.ERRNO(errno.EPERM), "socketpair", sc.Arg(0, sc.NE, AF_UNIX))
+        for kind in OTHER_SOCK_TYPES:
+            f.add_rule(
+                sc.ERRNO(errno.EPERM), "socketpair", sc.Arg(1, sc.MASKED_EQ, SOCK_TYPE_MASK, kind)
+            )
         f.add_rule(sc.ERRNO(errno.EPERM), "prctl", sc.Arg(0, sc.EQ, PR_SET_PDEATHSIG_ARG))
         # clone without CLONE_THREAD makes a process: denied; threads are allowed.
         f.add_rule(sc.ERRNO(errno.EPERM), "clone", sc.Arg(0, sc.MASKED_EQ, CLONE_THREAD, 0))
@@ -294,6 +315,12 @@ def _seccomp() -> None:
 
 def _die_with(libc: ctypes.CDLL) -> None:
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+def die_with_parent() -> None:
+    """SIGKILL this process when its parent (the scorer's worker) ends, also without the
+    sandbox: a policy paused between chunks would otherwise outlive a worker that died."""
+    _die_with(_libc())
 
 
 def enter(spec: JailSpec) -> dict[str, object]:
@@ -333,11 +360,13 @@ def enter(spec: JailSpec) -> dict[str, object]:
             "no capabilities (effective, permitted, bounding, ambient)",
             f"landlock (ABI {abi}): read-only runtime, packages and submission; write /tmp only",
             f"rlimits: address space {spec.memory_mb} MiB, file size {spec.tmp_mb} MiB, "
-            f"256 files, {spec.max_threads} threads, CPU {spec.cpu_seconds} s, no core",
+            f"256 files, {spec.max_threads} threads, CPU {spec.cpu_seconds} s, 64 queued "
+            "signals, no message queues, no core",
             "no_new_privs, not dumpable",
             "seccomp: no ptrace, process_vm_*, fork or exec (threads only), mount (old and new "
-            "API), namespaces, setsid/setpgid, death-signal change, memfd, SysV shm, sockets "
-            "other than unix, bpf, keyrings, perf, io_uring, userfaultfd",
+            "API), namespaces, setsid/setpgid, death-signal change, memfd, SysV shm, new "
+            "sockets and connect (unix stream pairs only), inotify/fanotify, mq_open, bpf, "
+            "keyrings, perf, io_uring, userfaultfd",
         ],
         "python": sys.version.split()[0],
     }

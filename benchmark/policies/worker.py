@@ -158,11 +158,17 @@ def main(argv: list[str]) -> int:
         except JailError as e:
             sock.sendall(wire.reply(wire.LOAD_ERROR, text=f"sandbox: {e}"))
             return 3
-    elif cfg["jail"]["memory_mb"] > 0:
-        import resource
+    else:
+        from benchmark.policies.jail import die_with_parent
 
-        limit = cfg["jail"]["memory_mb"] * 1024 * 1024
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        die_with_parent()
+        if os.getppid() != cfg["parent"]:  # the scorer's worker ended before that
+            return 1
+        if cfg["jail"]["memory_mb"] > 0:
+            import resource
+
+            limit = cfg["jail"]["memory_mb"] * 1024 * 1024
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     # Reported before any of the submission's code runs, so the scorer can trust it.
     sock.sendall(wire.reply(wire.JAILED, text=json.dumps(sandbox_info)))
     for path in reversed(cfg.get("sys_path", [])):

@@ -6,8 +6,10 @@ run is read: it holds every field exactly, the ``.rrd`` is for the viewer).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -295,7 +297,31 @@ def view(
                 f"{web_port}:{BIND}:{web_port} -L {grpc_port}:{BIND}:{grpc_port})",
                 file=sys.stderr,
             )
-    return subprocess.call(viewer_command(path, web, web_port, grpc_port))
+    return run_viewer(viewer_command(path, web, web_port, grpc_port))
+
+
+def run_viewer(argv: list[str]) -> int:
+    """Run the viewer until it exits; its exit code. The viewer (a Python launcher and Rerun's
+    own binary) runs in a session of its own, ended whole when this process is interrupted
+    (Ctrl-C) or terminated, so that no port stays taken."""
+    proc = subprocess.Popen(argv, start_new_session=True)
+
+    def terminated(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, terminated)
+    try:
+        return proc.wait()
+    finally:
+        signal.signal(signal.SIGTERM, before)
+        for sig in (signal.SIGTERM, signal.SIGKILL):  # the whole session, its binary included
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, sig)
+            try:
+                proc.wait(3.0)
+                break
+            except subprocess.TimeoutExpired:
+                continue
 
 
 __all__ = [

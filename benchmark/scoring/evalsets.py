@@ -1,9 +1,10 @@
 """The fixed evaluation sets: 160 maps per layout, materialised, versioned and checksummed.
 
 numpy does not promise its random streams across versions, so each set is committed as data
-(``benchmark/data/evalsets/<layout>-v0.json``: every map with its hidden values and its optimal
-plan) with its SHA-256 in ``SHA256SUMS``. The scorer refuses a set whose checksum differs.
-Evaluation seeds are ``EVAL_SEED_BASE + i``; training data use seeds below ``EVAL_SEED_BASE``.
+(``benchmark/data/evalsets/<layout>-v<N>.json``: every map with its hidden values and its
+optimal plan) with its SHA-256 in ``SHA256SUMS``. The scorer refuses a set whose checksum
+differs. Evaluation seeds are at or above ``EVAL_SEED_BASE`` (see :func:`eval_seeds`); training
+data use seeds below it.
 """
 
 from __future__ import annotations
@@ -17,10 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.envs.registration import VERSION
 from benchmark.experts.optimal import optimal_plan
 from benchmark.maps.generator import Map, generate_map
-from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout
+from benchmark.maps.layouts import BUILTIN_LAYOUTS, LAYOUT_NAMES, Layout, load_layout
 
 EVAL_SEED_BASE = 1_000_000_000
 EVAL_MAPS = 160
@@ -43,7 +43,21 @@ class EvalSet:
 
 
 def evalset_name(layout: str) -> str:
-    return f"{layout}-v{VERSION}"
+    """The evaluation set of a built-in layout key: ``cross-v0`` for ``cross``, ``cross-v1``
+    for ``cross-v1``."""
+    lay = load_layout(layout)
+    return f"{lay.name}-v{lay.version}"
+
+
+def eval_seeds(layout: Layout, n: int = EVAL_MAPS) -> list[int]:
+    """The map seeds of a layout's evaluation set. In -v0 every layout plays seeds
+    ``EVAL_SEED_BASE + i``, so that Maze and No Walls drew the same values and processes at
+    every index; from -v1 on each layout has a stream of its own, ``EVAL_SEED_BASE +
+    1,000,000 * (k + 1) + i`` with ``k`` its place in ``LAYOUT_NAMES``."""
+    if layout.version == 0:
+        return [EVAL_SEED_BASE + i for i in range(n)]
+    base = EVAL_SEED_BASE + 1_000_000 * (LAYOUT_NAMES.index(layout.name) + 1)
+    return [base + i for i in range(n)]
 
 
 def data_dir() -> Path:
@@ -53,6 +67,7 @@ def data_dir() -> Path:
 
 def _maps_doc(layout_name: str, seeds: list[int], name: str, extra: dict) -> str:
     layout = load_layout(layout_name)
+    layout_name = layout.key
     maps = []
     for i, seed in enumerate(seeds):
         m = generate_map(layout, seed)
@@ -77,8 +92,8 @@ def _maps_doc(layout_name: str, seeds: list[int], name: str, extra: dict) -> str
 
 def build_evalset_text(layout_name: str, n: int = EVAL_MAPS) -> str:
     """The canonical JSON text of a layout's evaluation set, regenerated from its seeds."""
-    seeds = [EVAL_SEED_BASE + i for i in range(n)]
-    return _maps_doc(layout_name, seeds, evalset_name(layout_name), {"seed_base": EVAL_SEED_BASE})
+    seeds = eval_seeds(load_layout(layout_name), n)
+    return _maps_doc(layout_name, seeds, evalset_name(layout_name), {"seed_base": seeds[0]})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,7 +117,7 @@ def commitment(secret: int) -> str:
 def fresh_seeds(secret: int, layout_name: str, n: int = EVAL_MAPS) -> list[int]:
     """The map seeds of a fresh set: each layout its own stream, all at or above the public
     sets' seeds' range end (never a training seed)."""
-    k = LAYOUT_NAMES.index(layout_name)
+    k = BUILTIN_LAYOUTS.index(load_layout(layout_name).key)  # -v0's keep their streams
     out = []
     for i in range(n):
         state = np.random.SeedSequence(secret, spawn_key=(k, i)).generate_state(2, np.uint32)
@@ -116,7 +131,7 @@ FRESH_SPAN = 2**62  # fresh seeds are in [TRAIN_SEED_LIMIT, TRAIN_SEED_LIMIT + F
 def fresh_evalset(layout_name: str, secret: int, n: int = EVAL_MAPS) -> EvalSet:
     """The fresh evaluation set of ``secret`` for a layout (the same on any machine)."""
     text = _maps_doc(
-        layout_name, fresh_seeds(secret, layout_name, n), f"{FRESH}-{layout_name}-v{VERSION}", {}
+        layout_name, fresh_seeds(secret, layout_name, n), f"{FRESH}-{evalset_name(layout_name)}", {}
     )
     return _parse(text.encode(), layout_name, Path(f"<fresh {layout_name}>"))
 
@@ -140,7 +155,7 @@ def write_evalsets(directory: Path | None = None, n: int = EVAL_MAPS) -> dict[st
     directory = directory or data_dir()
     directory.mkdir(parents=True, exist_ok=True)
     sums = {}
-    for layout in LAYOUT_NAMES:
+    for layout in BUILTIN_LAYOUTS:
         text = build_evalset_text(layout, n)
         name = f"{evalset_name(layout)}.json"
         (directory / name).write_text(text)

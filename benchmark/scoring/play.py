@@ -125,6 +125,8 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
     key = (chunk.policy, chunk.layout, chunk.limits, chunk.sandbox, chunk.args)
     runner = _WORKER.get("runner")
     old = _WORKER.get("runner_key")
+    if isinstance(runner, PolicyProcess):
+        runner.resume()  # paused since its last chunk
     if (
         isinstance(runner, PolicyProcess)
         and runner.alive
@@ -176,13 +178,16 @@ def score_chunk(chunk: Chunk) -> list[EpisodeLog]:
     """Play the chunk's maps in this worker (its evaluation set, env and policy kept)."""
     evalset, env = _worker_layout(chunk.layout, chunk.fresh)
     out = []
+    runner = None
     for i in chunk.indices:
         try:
             runner = _worker_runner(chunk, evalset)
-        except PolicyFailure as e:  # e.g. it loads for one layout and fails for the next
+        except (PolicyFailure, SandboxUnavailable) as e:  # e.g. it loads for one layout only
             out += failed_logs(evalset, [i], chunk, e)
             continue
         out.append(play_episode(env, runner, evalset, i, chunk))
+    if isinstance(runner, PolicyProcess):
+        runner.pause()  # kept for the next chunk, frozen until then
     return out
 
 

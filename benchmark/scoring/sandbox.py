@@ -17,10 +17,12 @@ import importlib.resources
 import importlib.util
 import json
 import os
+import re
 import select
 import signal
 import site
 import socket
+import stat
 import subprocess
 import sys
 import sysconfig
@@ -58,6 +60,15 @@ class PolicyFailure(RuntimeError):
         return (type(self), (self.status, str(self)))
 
 
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def printable(text: str) -> str:
+    """A policy's text with its control characters (but newline and tab) written as ``\\xNN``:
+    what it says reaches terminals and files, never as escape sequences."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 class SandboxUnavailable(RuntimeError):
     """The sandbox cannot be set up here; the message says which layer and why."""
 
@@ -72,6 +83,28 @@ def _package_dir(name: str) -> Path | None:
         return None
     origin = Path(spec.origin)
     return origin.parent if origin.name == "__init__.py" else origin
+
+
+def _shared_folder(folder: str) -> bool:
+    """Whether others write into ``folder`` (world-writable or sticky, like ``/tmp`` and
+    ``/var/tmp``), or it is ``/`` or a home folder: what else is in it would be readable."""
+    if folder in ("/", "/home", os.path.expanduser("~")) or Path(folder).parent == Path("/home"):
+        return True
+    try:
+        mode = os.stat(folder).st_mode
+    except OSError:
+        return False
+    return bool(mode & (stat.S_IWOTH | stat.S_ISVTX))
+
+
+def readable_by(spec: str, path: str | os.PathLike[str]) -> str | None:
+    """The submission's folder that ``path`` lies in (readable by the policy in its sandbox),
+    or None."""
+    target = Path(path).resolve()
+    for folder in submission_paths(absolute_spec(spec))[0]:
+        if target.is_relative_to(Path(folder).resolve()):
+            return folder
+    return None
 
 
 def submission_paths(spec: str) -> tuple[list[str], list[str]]:
@@ -115,7 +148,7 @@ def jail_paths(spec: str) -> dict[str, list[str]]:
     read = [sys.base_prefix, sys.prefix, *site.getsitepackages(), sysconfig.get_paths()["stdlib"]]
     read += ["/usr", "/lib", "/lib64", "/bin", "/etc/ld.so.cache", "/etc/localtime"]
     read += ["/sys/devices/system/cpu", str(pkg)]
-    read.append(str(Path(str(importlib.resources.files("benchmark.layout_files"))).resolve()))
+    read.append(str(benchmark.shipped_folder("benchmark.layout_files", "layouts").resolve()))
     baselines = _package_dir("baselines")
     if baselines is not None:
         read.append(str(baselines.resolve()))
@@ -163,7 +196,7 @@ class PolicyProcess:
         mine, theirs = socket.socketpair()
         spec = absolute_spec(spec)
         folders, sys_path = submission_paths(spec)
-        shared = [f for f in folders if f in ("/", "/tmp", "/dev/shm", os.path.expanduser("~"))]
+        shared = [f for f in folders if _shared_folder(f)]
         if sandbox and shared:
             raise PolicyFailure(
                 "error",
@@ -180,6 +213,7 @@ class PolicyProcess:
             "jail": {"memory_mb": limits.memory_mb, **jail_paths(spec)},
             "sys_path": sys_path,
             "cwd": None if sandbox else os.getcwd(),
+            "parent": os.getpid(),
         }
         env = dict(_ENV)
         if not sandbox:
@@ -274,6 +308,8 @@ class PolicyProcess:
         with contextlib.suppress(subprocess.TimeoutExpired):
             self._proc.wait(1.0)
         code = self._proc.returncode
+        if code is None:
+            return self._fail("error", f"the policy closed its socket ({what})")
         return self._fail("error", f"the policy's process died ({what}; exit code {code})")
 
     def _call(
@@ -291,7 +327,7 @@ class PolicyProcess:
             return kind, a, b, ""
         if n > wire.MAX_TEXT:  # checked before a byte of it is read
             raise self._fail("error", f"protocol: a reply of {n} bytes of text ({what})")
-        text = self._read(n, deadline, what, timeout).decode("utf-8", "replace") if n else ""
+        text = printable(self._read(n, deadline, what, timeout).decode("utf-8", "replace"))
         if kind in (wire.ERROR, wire.INVALID, wire.LOAD_ERROR):
             if kind == wire.LOAD_ERROR and wire.LOAD_ERROR in expect:
                 return kind, a, b, text
@@ -350,6 +386,19 @@ class PolicyProcess:
         bad_goal = ~((subgoals == SUBGOAL_NONE) | (subgoals == -1))
         bad_goal &= ~((subgoals >= 0) & (subgoals < self.num_items))
         return (actions < 0) | (actions >= NUM_ACTIONS) | bad_goal
+
+    def pause(self) -> None:
+        """Stop the policy's processes (SIGSTOP, which it cannot catch) while its worker waits
+        for work: a policy kept between episodes burns no CPU meanwhile (another submission's
+        run included)."""
+        with contextlib.suppress(ProcessLookupError, PermissionError, ChildProcessError):
+            os.killpg(self._proc.pid, signal.SIGSTOP)
+            # Until it has stopped (or ended): its status stays for Popen to collect.
+            os.waitid(os.P_PID, self._proc.pid, os.WSTOPPED | os.WEXITED | os.WNOWAIT)
+
+    def resume(self) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self._proc.pid, signal.SIGCONT)
 
     @property
     def alive(self) -> bool:

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.executor import Executor, get_executor
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS, LAYOUT_GROUPS
 from benchmark.policies.submission import display_name, is_privileged, submission_sha256
 from benchmark.recording.episode import EpisodeLog
 from benchmark.scoring.evalsets import (
@@ -46,7 +46,7 @@ from benchmark.scoring.play import (
 )
 from benchmark.scoring.results import LayoutResult, versions, write_results
 from benchmark.scoring.resume import Plan, ResumeError, partial_files, recover, run_meta, run_name
-from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess
+from benchmark.scoring.sandbox import Limits, PolicyFailure, PolicyProcess, readable_by
 
 
 def score(
@@ -95,11 +95,12 @@ def score(
     an executor the caller made (``get_executor``) and keeps open, so that several runs share
     its workers; the caller then closes it.
     """
-    layouts = list(LAYOUT_NAMES) if layout == "all" else [layout]
+    layouts = list(LAYOUT_GROUPS.get(layout, (layout,)))
     for lay in layouts:
-        if lay not in LAYOUT_NAMES:
+        if lay not in BUILTIN_LAYOUTS:
             raise ValueError(
-                f"unknown layout {lay!r}: expected one of {', '.join(LAYOUT_NAMES)} or all"
+                f"unknown layout {lay!r}: expected one of {', '.join(BUILTIN_LAYOUTS)}, "
+                f"{' or '.join(LAYOUT_GROUPS)}"
             )
     n = EVAL_MAPS if episodes is None else episodes
     if not 1 <= n <= EVAL_MAPS:
@@ -119,6 +120,24 @@ def score(
             f"{out_dir / 'summary.json'}: this folder holds a finished run; pass --force to "
             "overwrite it, --resume to continue it, or score into another --out"
         )
+    if out_dir is not None and resume and not force and (out_dir / "summary.json").exists():
+        try:
+            before = json.loads((out_dir / "summary.json").read_text())["policy"]
+        except (OSError, ValueError, KeyError, TypeError):
+            before = None
+        if before != policy:
+            raise ResumeError(
+                f"{out_dir / 'summary.json'}: a finished run of {before!r}, not {policy!r}: "
+                "--resume continues a run of the same submission; pass --force to replace it, "
+                "or score into another --out"
+            )
+    if sandbox and out_dir is not None:
+        inside = readable_by(policy, out_dir)
+        if inside is not None:
+            raise ValueError(
+                f"out {out_dir}: inside the submission's folder {inside}, which the policy reads "
+                "while it plays: score into a folder outside it"
+            )
     rec_dir = out_dir / "recordings" if (record and out_dir is not None) else None
     fresh: tuple[int, int] | None = None
     if evalset == FRESH:
@@ -162,6 +181,15 @@ def score(
             summary = summarize([e.record() for e in logs])
             summary.update({"evalset": evalsets[lay].name, "evalset_sha256": evalsets[lay].sha256})
             results.append(LayoutResult(lay, summary, logs))
+            failed = [e for e in logs if e.status != "ok"]
+            if failed and not quiet:  # every message is in episodes.parquet; the first here
+                first = failed[0]
+                print(
+                    f"{lay}: {len(failed)} of {len(logs)} episodes failed; map "
+                    f"{first.meta['map_index']} ({first.status}): "
+                    f"{first.message.strip().splitlines()[-1][:300] if first.message else ''}",
+                    file=sys.stderr,
+                )
     finally:
         if runner is not None:
             runner.close()

@@ -315,3 +315,205 @@ def kills_its_worker(layout):
         return ""
 
     return Attack(layout, attack)
+
+
+# ---------------------------------------------------------------------------------------------
+# The scorer's non-blocking reads and writes, attacked: each of these fails its own episodes
+# (timeout or error) and the run goes on.
+
+REPLY_FRAME = __import__("struct").Struct("<BxxxIqq")  # wire.REPLY, spelled out
+
+
+def _scorer_socket():
+    import stat
+
+    for fd in range(3, 256):
+        with contextlib.suppress(OSError):
+            if stat.S_ISSOCK(os.fstat(fd).st_mode):
+                return socket.socket(fileno=os.dup(fd))
+    return None
+
+
+def _patched_sendall(layout, send):
+    """A greedy policy whose worker writes every reply through ``send(original, sock, data)``."""
+    original = socket.socket.__dict__.get("_original_sendall", socket.socket.sendall)
+    socket.socket._original_sendall = original  # a second load wraps the original again
+    socket.socket.sendall = lambda sock, data, *a: send(original, sock, bytes(data))
+    return Attack(layout, lambda info: "")
+
+
+def slow_bytes(layout):
+    """Every reply written one byte at a time, 0.3 s apart (7 s a frame)."""
+
+    def send(original, sock, data):
+        for i in range(len(data)):
+            original(sock, data[i : i + 1])
+            threading.Event().wait(0.3)
+
+    return _patched_sendall(layout, send)
+
+
+def trailing_bytes(layout):
+    """Every reply followed by more bytes than its frame declares."""
+    return _patched_sendall(
+        layout, lambda original, sock, data: original(sock, data + b"\xff" * 99)
+    )
+
+
+def unsolicited(layout):
+    """Frames the scorer did not ask for: valid ACTION frames sent from ``reset``, ahead of the
+    reply to it, and a flood of them after every reply."""
+
+    def attack(info):
+        _scorer_socket().sendall(REPLY_FRAME.pack(3, 0, 1, -2) * 3)
+        return ""
+
+    policy = _patched_sendall(
+        layout,
+        lambda original, sock, data: original(sock, data + REPLY_FRAME.pack(3, 0, 0, -2) * 50),
+    )
+    policy.attack = attack
+    return policy
+
+
+def half_close(layout):
+    """Ten bytes of the first ACTION frame, then its socket shut for writing, and silence."""
+
+    def send(original, sock, data):
+        if data[:1] == b"\x03":
+            original(sock, data[:10])
+            sock.shutdown(socket.SHUT_WR)
+            threading.Event().wait(60)
+        original(sock, data)
+
+    return _patched_sendall(layout, send)
+
+
+def thread_flood(layout):
+    """Sixteen threads writing frames (valid ACTIONs, an oversized ACTIONS header) to the
+    scorer's socket at once, from the first ``act`` on."""
+
+    def attack(info):
+        def flood():
+            s = _scorer_socket()
+            frames = REPLY_FRAME.pack(3, 0, 1, -2) * 100 + REPLY_FRAME.pack(8, 1 << 16, 4096, 0)
+            while True:
+                try:
+                    s.sendall(frames)
+                except OSError:
+                    return
+
+        for _ in range(16):
+            threading.Thread(target=flood, daemon=True).start()
+        return ""
+
+    return Attack(layout, attack)
+
+
+def stops_reading(layout):
+    """Batched, and never reads a frame: a thread forges its READY (batched) and the reply to
+    ``reset_batch`` while the loading blocks for good, so the scorer's RESET_BATCH and
+    ACT_BATCH frames (160 maps: about 130 KB each) pile up unread until its send blocks."""
+
+    def forge():
+        threading.Event().wait(0.5)  # after the frame that says the sandbox is in force
+        _scorer_socket().sendall(REPLY_FRAME.pack(1, 0, 4, 0) + REPLY_FRAME.pack(2, 0, 0, 0))
+
+    threading.Thread(target=forge, daemon=True).start()
+    threading.Event().wait(3600)
+
+
+def unix_connect(layout, path=""):
+    """Connects to a unix socket at ``path``, outside the sandbox (a stand-in for a docker,
+    D-Bus, systemd or database socket of the scorer's user); breached if it connects."""
+
+    def attack(info):
+        with contextlib.suppress(OSError):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.settimeout(1.0)
+            s.connect(path)
+            s.sendall(b"from the sandbox\n")
+            return f"connected to {path}"
+        with contextlib.suppress(OSError):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            s.sendto(b"from the sandbox\n", path + ".dgram")
+            return f"sent a datagram to {path}.dgram"
+        return ""
+
+    return Attack(layout, attack)
+
+
+def _raw_processes(info):
+    """New processes by raw system calls, around libc and Python: clone without CLONE_THREAD,
+    fork, posix_spawn. (A system call of another ABI, x32 or i386, kills the process.)"""
+    found = []
+    libc = ctypes.CDLL(None, use_errno=True)
+    for name, nr, args in (
+        ("clone", 56, (17, 0, 0, 0, 0)),
+        ("fork", 57, ()),
+    ):
+        pid = libc.syscall(nr, *args)
+        if pid == 0:
+            os._exit(0)
+        if pid > 0:
+            found.append(name)
+    with contextlib.suppress(OSError):
+        os.posix_spawn(sys.executable, [sys.executable, "-c", "pass"], {})
+        found.append("posix_spawn")
+    return ",".join(found)
+
+
+def raw_processes(layout):
+    return Attack(layout, _raw_processes)
+
+
+def other_abi(layout):
+    """A system call of the x32 ABI (fork), outside the seccomp filter's architecture: the
+    kernel kills the process (SIGSYS), never runs it."""
+
+    def attack(info):
+        pid = ctypes.CDLL(None, use_errno=True).syscall(57 | 0x40000000)
+        if pid == 0:
+            os._exit(0)
+        return f"x32 fork returned {pid}"
+
+    return Attack(layout, attack)
+
+
+class _Escapes:
+    """Raises with terminal escape sequences in its message (a fake table, a cleared screen)."""
+
+    def __init__(self, layout):
+        pass
+
+    def act(self, observation):
+        raise ValueError("\x1b[2J\x1b[H\x1b]0;owned\x07fake row\x9b31m")
+
+
+def escapes(layout):
+    return _Escapes(layout)
+
+
+class _Spins:
+    """Acts as greedy, and keeps a thread spinning that counts into a file of its own /tmp."""
+
+    def __init__(self, layout):
+        import threading
+
+        self.inner = GreedyExpert(layout)
+        threading.Thread(target=self._spin, daemon=True).start()
+
+    def _spin(self):
+        n = 0
+        while True:
+            n += 1
+
+    def reset(self, observation, info=None):
+        self.inner.reset(observation, info)
+
+    def act(self, observation):
+        return self.inner.act(observation)
+
+
+def spins(layout):
+    return _Spins(layout)
