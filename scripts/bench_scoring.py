@@ -6,8 +6,9 @@
    0.5 s more to the first action.
 2. Play through the sandbox (issue #13), one policy process, its start excluded: policy steps
    per second of the built-in ``random`` on the 160 Cross maps in lockstep (``act_batch``, one
-   frame a step for every map) and map by map (``act``, one round trip a step). Targets: at
-   least 200,000 and 20,000 steps/s.
+   frame a step for every map) and map by map (``act``, one round trip a step, on one CPU with
+   the policy's process as in the scorer's pool workers). Targets: at least 200,000 and 20,000
+   steps/s.
 3. Whole runs (issue #13), start-up included: ``random`` on the 160 Cross maps and one
    committed checkpoint on its layout's 160 maps, lockstep against map by map (2 workers).
    Target: at most 3 s for a checkpoint.
@@ -20,6 +21,7 @@ Wall times are best of ``--repeats``, alternating the sides.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
@@ -55,6 +57,9 @@ def sandboxed_play(policy: str, layout: str, batch: bool) -> float:
     process, its start excluded."""
     evalset = load_evalset(layout)
     chunk = Chunk(policy, layout, (), Limits(), keep_observations=False)
+    cpus = os.sched_getaffinity(0)
+    if not batch:  # as the scorer's pool workers play map by map: on one CPU with the policy
+        os.sched_setaffinity(0, {min(cpus)})
     runner = PolicyProcess(policy, layout, Limits(), True, None)
     env = RecallGridEnv(evalset.layout)
     indices = list(range(len(evalset.maps)))
@@ -67,6 +72,7 @@ def sandboxed_play(policy: str, layout: str, batch: bool) -> float:
         dt = time.perf_counter() - t
     finally:
         runner.close()
+        os.sched_setaffinity(0, cpus)
     assert all(log.status == "ok" for log in logs), {log.status for log in logs}
     return sum(len(log.actions) for log in logs) / dt
 

@@ -8,6 +8,7 @@ next. The environment lives in the worker and the policy in its own process
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -141,6 +142,7 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
         close_runners()
         runner = None
     if runner is None:
+        _pin_worker()
         if not _WORKER.get("finalizer"):  # close the policy process when this process exits
             import multiprocessing.util
 
@@ -154,6 +156,22 @@ def _worker_runner(chunk: Chunk, evalset: EvalSet) -> Any:
             )
         _WORKER.update(runner=runner, runner_key=key)
     return runner
+
+
+def _pin_worker() -> None:
+    """In a worker of the local process pool, run on one CPU (the k-th worker on the k-th CPU,
+    round the machine), with the policy's process it starts (which inherits it): their round
+    trips then stay on one core. A wake-up on another core costs tens of microseconds, more in
+    a virtual machine: map by map through one sandboxed process, 6,200 steps/s unpinned against
+    21,000-26,000 pinned, measured here."""
+    import multiprocessing
+
+    identity = multiprocessing.current_process()._identity  # (k,) in a pool's worker k
+    cpus = sorted(os.sched_getaffinity(0))
+    if _WORKER.get("pinned") or not identity or len(cpus) < 2:
+        return
+    os.sched_setaffinity(0, {cpus[(identity[0] - 1) % len(cpus)]})
+    _WORKER["pinned"] = True
 
 
 def close_runners() -> None:
