@@ -278,7 +278,9 @@ def ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tables
 
 
-# numpy/random/src/distributions/ziggurat_constants.h, as is.
+# numpy's ziggurat tables, as is (numpy/random/src/distributions/ziggurat_constants.h, NumPy,
+# BSD-3-Clause: Copyright (c) 2005-2024, NumPy Developers): a normal draw equal to numpy's
+# to the bit needs numpy's own table values, which numpy does not export.
 # fmt: off
 _KI = (
     0x000EF33D8025EF6A, 0x0000000000000000, 0x000C08BE98FBC6A8, 0x000DA354FABD8142,
