@@ -117,9 +117,9 @@ def read_config(folder: Path) -> dict[str, Any]:
 
 
 def check_layout(folder: Path, trained_on: str, layout: Layout) -> None:
-    if trained_on != layout.name:
+    if trained_on != layout.key:
         raise ConfigError(
-            f"{Path(folder) / CONFIG}: trained on layout {trained_on!r}, scored on {layout.name!r}"
+            f"{Path(folder) / CONFIG}: trained on layout {trained_on!r}, scored on {layout.key!r}"
         )
 
 

@@ -13,7 +13,7 @@ from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any
 
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS
 
 EXPERTS = ("greedy", "optimal")
 UPPER_EXTRAS = ("none", "initial_position", "recall")
@@ -113,9 +113,9 @@ class ConfigIO:
         """The layout, then each named field in its range (``unit``: [0, 1]; ``unit_open``:
         [0, 1)); raises ``ConfigError`` naming the first that is out."""
         layout = getattr(self, "layout")  # noqa: B009
-        if layout not in LAYOUT_NAMES:
+        if layout not in BUILTIN_LAYOUTS:
             raise ConfigError(
-                f"layout: unknown {layout!r}; expected one of {', '.join(LAYOUT_NAMES)}"
+                f"layout: unknown {layout!r}; expected one of {', '.join(BUILTIN_LAYOUTS)}"
             )
         rules = (
             (at_least_1, lambda v: v >= 1, "must be at least 1"),

@@ -247,7 +247,7 @@ class RL2Trainer(Run):
         self.net = RL2Net(feature_dim(self.layout), self.layout.board.num_cells, cfg.hidden)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.total = cfg.bc_steps + cfg.iterations
-        self.title = f"RL² on {self.layout.name}, seed {cfg.seed}"
+        self.title = f"RL² on {self.layout.key}, seed {cfg.seed}"
         self.start_run()
         b = cfg.envs
         self.state: State = init_state(self.layout, training_maps(self.layout, self.rng, b))

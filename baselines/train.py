@@ -86,7 +86,7 @@ class Trainer(Run):
             ("online", cfg.online_steps),
         ]
         self.total = sum(n for _, n in self.phases)
-        self.title = f"{self.method.label} on {self.layout.name}, seed {cfg.seed}"
+        self.title = f"{self.method.label} on {self.layout.key}, seed {cfg.seed}"
         self.start_run()
         self.state: State | None = None
         self.validation = Validation(self.layout, cfg.eval_maps)

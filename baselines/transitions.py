@@ -40,7 +40,7 @@ def load_expert(
     layout: Layout, expert: str, episodes: int, progress: bool = False
 ) -> datasets.Dataset:
     """The expert dataset of ``layout``, built into the cache first if it is not there."""
-    dataset_id = f"recallgrid/{layout.name}/{expert}-v0"
+    dataset_id = f"recallgrid/{layout.name}/{expert}-v{layout.version}"
     try:
         ds = datasets.load(dataset_id)
     except datasets.DatasetError:

@@ -33,7 +33,7 @@ from rich.table import Table
 from baselines.methods import METHODS, TrainConfig
 from baselines.rl2 import RL2Config
 from benchmark.executor import get_executor
-from benchmark.maps.layouts import LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS, LAYOUT_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKPOINTS = Path("checkpoints")  # relative to ROOT, so that committed configs hold no host path
@@ -200,7 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("command", choices=("train", "score", "check", "times", "all"))
     p.add_argument("--methods", nargs="+", default=list(METHOD_NAMES), choices=METHOD_NAMES)
-    p.add_argument("--layouts", nargs="+", default=list(LAYOUT_NAMES), choices=LAYOUT_NAMES)
+    p.add_argument(
+        "--layouts",
+        nargs="+",
+        default=list(LAYOUT_NAMES),
+        choices=BUILTIN_LAYOUTS,
+        help="layouts (default: the -v0 four; the -v1 ones are maze-v1 ...)",
+    )
     p.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")
     p.add_argument(

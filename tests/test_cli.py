@@ -150,7 +150,7 @@ BAD_INPUT = [
     (["datasets"], ["ACTION"]),
     (["datasets", "lst"], ["ACTION", "did you mean 'list'"]),
     (["datasets", "build"], ["id"]),
-    (["datasets", "build", "recallgrid/maze/greedy-v1"], ["id", "did you mean"]),
+    (["datasets", "build", "recallgrid/maze/greedy-v2"], ["id", "did you mean"]),
     (["datasets", "build", GREEDY_DS, "--episodes", "0"], ["--episodes", "at least 1"]),
     (["datasets", "build", GREEDY_DS, "--workers", "0"], ["--workers", "at least 1"]),
     (["datasets", "download", "recallgrid/maze/greedy"], ["id", "did you mean"]),

@@ -74,11 +74,13 @@ def _meta(cache: Path, did: str) -> dict:
 
 
 def test_parse_id__known_and_unknown() -> None:
-    assert len(D.DATASET_IDS) == 8
+    assert len(D.DATASET_IDS) == 16  # 4 layouts x 2 experts x versions 0 and 1
     spec = D.parse_id("recallgrid/unbalanced_cross/optimal-v0")
     assert (spec.layout, spec.expert, spec.version) == ("unbalanced_cross", "optimal", 0)
     assert spec.folder == Path("unbalanced_cross/optimal-v0")
-    for bad in ("recallgrid/maze/greedy-v1", "maze/greedy-v0", "recallgrid/maze/random-v0"):
+    assert spec.layout_key == "unbalanced_cross"
+    assert D.parse_id("recallgrid/maze/greedy-v1").layout_key == "maze-v1"
+    for bad in ("recallgrid/maze/greedy-v2", "maze/greedy-v0", "recallgrid/maze/random-v0"):
         with pytest.raises(D.DatasetError, match="unknown dataset"):
             D.parse_id(bad)
     assert D.resolve_ids("all") == list(D.DATASET_IDS)

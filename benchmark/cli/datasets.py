@@ -176,7 +176,7 @@ def _run(args: argparse.Namespace) -> int:
 
         t = Table("id", "env", "status", "episodes", "steps")
         for did in DATASET_IDS:
-            t.add_row(did, env_id(parse_id(did).layout), *_status(did, args.cache))
+            t.add_row(did, env_id(parse_id(did).layout_key), *_status(did, args.cache))
         out.print(t)
         return 0
     if args.command == "build":

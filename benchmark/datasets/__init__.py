@@ -1,6 +1,6 @@
 """Expert demonstration datasets: ids and cache, build, store, load, verify, mirror, export.
 
-One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v0``; episode ``i``
+One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v<N>``; episode ``i``
 plays the map of training seed ``i``. A dataset is a folder of ``metadata.json``, its card and a
 folder of Parquet parts per table, ``steps/part-NNNNN.parquet`` and ``episodes/part-NNNNN.parquet``
 (see :mod:`benchmark.datasets.builder` for the columns):

@@ -1,11 +1,11 @@
 """Expert demonstration datasets: build, store, load, verify, download and export.
 
-One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v0`` (experts:
+One dataset per built-in layout and expert, ``recallgrid/<layout>/<expert>-v<N>`` (experts:
 ``greedy``, ``optimal``). Episode ``i`` of a dataset plays the map of seed ``i``; dataset seeds
 are always drawn from the *training* range ``0 .. 999_999`` (:data:`TRAIN_SEEDS`), disjoint from
 the evaluation sets, whose seeds start at :data:`EVAL_SEED_START`.
 
-A dataset is a folder in the cache (``<cache>/datasets/<layout>/<expert>-v0/``; ``<cache>`` is
+A dataset is a folder in the cache (``<cache>/datasets/<layout>/<expert>-v<N>/``; ``<cache>`` is
 the platformdirs user cache dir of ``recallgrid``, or ``$RECALLGRID_CACHE``) holding
 ``metadata.json``, the card ``README.md`` and one folder of Parquet parts per table, part ``k``
 holding episodes ``k * CHUNK_EPISODES ..`` (so ``pyarrow.dataset.dataset(folder / "steps")``,
@@ -25,7 +25,7 @@ episode order):
 :meth:`Dataset.step_arrays`, :meth:`Dataset.iter_episodes` and the exports put the two tables
 together: every key of the observation at every step.
 
-``metadata.json`` (the committed copy lives in ``datasets/<layout>/<expert>-v0/``, next to its
+``metadata.json`` (the committed copy lives in ``datasets/<layout>/<expert>-v<N>/``, next to its
 generated ``README.md`` card) holds the spaces, the env spec, the seeds, the expert's scores,
 reference min/max scores, versions, each table's rows, parts and column types, and per part
 file its rows, episodes, SHA-256 and a *content* checksum: SHA-256 over a canonical
@@ -413,14 +413,14 @@ def build(
     spec = parse_id(dataset_id)
     if not 1 <= episodes <= len(TRAIN_SEEDS):
         raise DatasetError(f"episodes must be in 1..{len(TRAIN_SEEDS)}, got {episodes}")
-    layout = layout_of(spec.layout)
+    layout = layout_of(spec.layout_key)
     chunks = _chunks(episodes)
     reference = max(1, min(episodes, REFERENCE_EPISODES))  # maps of the random policy's score
     out = dataset_dir(spec.id, cache_dir)
     staging = staging_folder(out)
     jobs = [
         (
-            spec.layout,
+            spec.layout_key,
             spec.expert,
             index,
             first,
@@ -499,11 +499,11 @@ def _metadata(
     return {
         "dataset_id": spec.id,
         "dataset_version": spec.version,
-        "layout": spec.layout,
+        "layout": spec.layout_key,
         "layout_version": layout.version,
         "expert": spec.expert,
         "privileged_expert": spec.expert == "optimal",
-        "env_spec": {"id": env_id(spec.layout), "kwargs": {"layout": spec.layout}},
+        "env_spec": {"id": env_id(spec.layout_key), "kwargs": {"layout": spec.layout_key}},
         "seeds": {
             "first": 0,
             "count": n,

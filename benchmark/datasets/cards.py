@@ -184,8 +184,9 @@ def render_index(cards_dir: Path) -> str:
     lines = [
         "# RecallGrid expert datasets",
         "",
-        "One dataset per layout and expert, `recallgrid/<layout>/<expert>-v0`, each in "
-        "`<layout>/<expert>-v0/` here with its generated card (`README.md`) and `metadata.json`. "
+        "One dataset per layout, expert and version, `recallgrid/<layout>/<expert>-v<N>` (`-v0`, "
+        "and `-v1` on the calibrated `-v1` layouts), each in `<layout>/<expert>-v<N>/` here with "
+        "its generated card (`README.md`) and `metadata.json`. "
         "The Parquet files are not committed. `recallgrid datasets get ID|all` (in Python "
         "`benchmark.datasets.get(ID)`) takes a dataset from the cache, else downloads it from "
         f"the mirror you configured (`--from URL` or `${URL_ENV}`), else builds it locally "
@@ -193,7 +194,7 @@ def render_index(cards_dir: Path) -> str:
         "and says in one line which it did. `recallgrid datasets download ID|all` only "
         "downloads, and `build` only builds. There is no default mirror. Datasets live in the "
         "cache (platformdirs user cache dir of `recallgrid`, or `$RECALLGRID_CACHE`) under "
-        "`datasets/<layout>/<expert>-v0/`: `metadata.json` and the card `README.md` at the top, "
+        "`datasets/<layout>/<expert>-v<N>/`: `metadata.json` and the card `README.md` at the top, "
         "and one folder of Parquet parts per table, `steps/part-00000.parquet`, ... and "
         f"`episodes/part-00000.parquet`, ..., part *k* holding the episodes from *k* × "
         f"{CHUNK_EPISODES:,} (so "
@@ -235,7 +236,7 @@ def render_index(cards_dir: Path) -> str:
         "`file://`), and refuses files whose SHA-256 differs from the committed "
         "`metadata.json`, since downloads refuse them too. It holds:",
         "",
-        "- each part file of each dataset as `recallgrid-<layout>-<expert>-v0-<table>-part-"
+        "- each part file of each dataset as `recallgrid-<layout>-<expert>-v<N>-<table>-part-"
         "NNNNN.parquet`, its path in the dataset's folder with `/` as `-` (e.g. "
         "`recallgrid-maze-greedy-v0-steps-part-00000.parquet` is `steps/part-00000.parquet`);",
         f'- `{MANIFEST}`: `{{"format": "recallgrid-datasets-mirror", "version": 1, '

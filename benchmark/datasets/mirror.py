@@ -2,7 +2,7 @@
 build, always checked against the committed checksums; and publishing a mirror.
 
 A mirror is a flat folder served by any static HTTP server: each part file of a dataset as
-``recallgrid-<layout>-<expert>-v0-<table>-part-NNNNN.parquet`` (:meth:`DatasetSpec.asset_name`)
+``recallgrid-<layout>-<expert>-v<N>-<table>-part-NNNNN.parquet`` (:meth:`DatasetSpec.asset_name`)
 and a ``manifest.json`` listing every asset with its dataset, file, bytes and SHA-256.
 """
 

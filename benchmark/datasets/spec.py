@@ -11,10 +11,10 @@ import numpy as np
 import pyarrow as pa
 
 from benchmark import shipped_folder
-from benchmark.maps.layouts import LAYOUT_NAMES, Layout, load_layout
+from benchmark.maps.layouts import LAYOUT_NAMES, VERSIONS, Layout, layout_key, load_layout
 
 NAMESPACE = "recallgrid"
-VERSION = 0
+VERSION = 0  # of a dataset id without one; a dataset's version is its layout's (-v0, -v1)
 EXPERTS = ("greedy", "optimal")
 DEFAULT_EPISODES = 1_000
 TRAIN_SEEDS = range(0, 1_000_000)  # map seeds of every dataset; evaluation sets never use them
@@ -58,6 +58,12 @@ class DatasetSpec:
         return f"{NAMESPACE}/{self.layout}/{self.expert}-v{self.version}"
 
     @property
+    def layout_key(self) -> str:
+        """The layout it plays: ``cross`` for ``recallgrid/cross/greedy-v0``, ``cross-v1`` for
+        ``recallgrid/cross/greedy-v1``."""
+        return layout_key(self.layout, self.version)
+
+    @property
     def folder(self) -> Path:
         """The dataset's folder, relative to a cache or cards root."""
         return Path(self.layout) / f"{self.expert}-v{self.version}"
@@ -81,7 +87,9 @@ def old_layout_message(folder: Path, dataset_id: str) -> str:
     )
 
 
-DATASET_IDS = tuple(DatasetSpec(lay, ex).id for lay in LAYOUT_NAMES for ex in EXPERTS)
+DATASET_IDS = tuple(
+    DatasetSpec(lay, ex, v).id for v in VERSIONS for lay in LAYOUT_NAMES for ex in EXPERTS
+)
 
 
 def parse_id(dataset_id: str) -> DatasetSpec:
