@@ -1,6 +1,6 @@
 """Reproduce the baselines' rows of LEADERBOARD.md: every command behind every number.
 
-    python scripts/reproduce_baselines.py train  # 8 methods + RL² x 4 layouts x 3 seeds
+    python scripts/reproduce_baselines.py train  # 8 methods + RL² x 8 layouts (-v1, -v0) x 3 seeds
     python scripts/reproduce_baselines.py score  # score every checkpoint on its evaluation set
     python scripts/reproduce_baselines.py check  # re-score every checkpoint, compare (CI runs it)
     python scripts/reproduce_baselines.py times  # training time per (method, layout)
@@ -33,11 +33,11 @@ from rich.table import Table
 from baselines.methods import METHODS, TrainConfig
 from baselines.rl2 import RL2Config
 from benchmark.executor import get_executor
-from benchmark.maps.layouts import BUILTIN_LAYOUTS, LAYOUT_NAMES
+from benchmark.maps.layouts import BUILTIN_LAYOUTS, split_key
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKPOINTS = Path("checkpoints")  # relative to ROOT, so that committed configs hold no host path
-SCORES = ROOT / "leaderboard" / "scores" / "baselines"
+SCORES = ROOT / "leaderboard" / "scores"  # -v0's; -v1's in its v1/ folder
 SEEDS = (0, 1, 2)
 
 
@@ -56,6 +56,14 @@ def configs(methods: list[str], layouts: list[str], seeds: list[int]) -> list[Co
                 else:
                     out.append(TrainConfig(m, layout=lay, seed=s, out=folder))
     return out
+
+
+def score_path(cfg: Config) -> Path:
+    """Where a run's committed score file is: ``leaderboard/scores[/v<N>]/baselines/<method>/
+    <layout>-seed<S>.json``."""
+    version = split_key(cfg.layout)[1]
+    root = SCORES / f"v{version}" if version else SCORES
+    return root / "baselines" / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
 
 
 def method_of(cfg: Config) -> str:
@@ -141,7 +149,7 @@ def score_all(cfgs: list[Config], workers: int | None, backend: str | None = Non
             "checkpoint": str(cfg.folder),
             "training_seconds": training["seconds"],
         }
-        out = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
+        out = score_path(cfg)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
         s = doc["layouts"][cfg.layout]
@@ -162,7 +170,7 @@ def check_all(cfgs: list[Config], workers: int | None, backend: str | None = Non
     with Progress(transient=True) as bar:
         task = bar.add_task("re-scoring the committed checkpoints", total=len(cfgs))
         for cfg, doc in zip(cfgs, rescored(cfgs, workers, backend), strict=True):
-            committed = SCORES / method_of(cfg) / f"{cfg.layout}-seed{cfg.seed}.json"
+            committed = score_path(cfg)
             want = json.loads(committed.read_text())["layouts"][cfg.layout]
             got = json.loads(json.dumps(doc["layouts"][cfg.layout]))
             diff = [k for k in sorted(set(want) | set(got)) if want.get(k) != got.get(k)]
@@ -182,10 +190,11 @@ def check_all(cfgs: list[Config], workers: int | None, backend: str | None = Non
 
 
 def times(cfgs: list[Config]) -> None:
-    table = Table("Method", *LAYOUT_NAMES, title="training seconds per run: mean (max)")
+    layouts = list(dict.fromkeys(c.layout for c in cfgs))
+    table = Table("Method", *layouts, title="training seconds per run: mean (max)")
     for m in dict.fromkeys(method_of(c) for c in cfgs):
         row = []
-        for lay in LAYOUT_NAMES:
+        for lay in layouts:
             secs = [
                 json.loads((c.folder / "config.json").read_text())["training"]["seconds"]
                 for c in cfgs
@@ -203,9 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--layouts",
         nargs="+",
-        default=list(LAYOUT_NAMES),
+        default=list(BUILTIN_LAYOUTS),
         choices=BUILTIN_LAYOUTS,
-        help="layouts (default: the -v0 four; the -v1 ones are maze-v1 ...)",
+        help="layouts (default: all eight, the -v1 four and the archived -v0 four)",
     )
     p.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")

@@ -18,7 +18,6 @@ import pytest
 from benchmark.cli import main
 from benchmark.leaderboard import load_scores
 from benchmark.leaderboard.plots import figure, plot_rows
-from benchmark.maps.layouts import LAYOUT_NAMES
 from benchmark.scoring import score
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,6 +154,16 @@ REFUSALS = {
         lambda d: d.pop("versions"),
         ["recallgrid None"],
     ),
+    "layouts of two versions in one file": (
+        "greedy.json",
+        lambda d: d["layouts"].update({"cross-v1": d["layouts"]["cross"]}),
+        ["several versions"],
+    ),
+    "a -v1 baseline seed in the -v0 folder": (
+        "baselines/greedy/cross-seed0.json",
+        lambda d: d.update(layouts={"cross-v1": d["layouts"]["cross"]}),
+        ["not cross only"],
+    ),
 }
 
 
@@ -188,16 +197,21 @@ def test_leaderboard__an_empty_or_missing_folder_is_refused(tmp_path, capsys):
     assert code == 2 and "--scores" in err and "missing" in err
 
 
-def test_leaderboard__the_committed_score_files_validate():
-    docs = load_scores(COMMITTED)
+@pytest.mark.parametrize("version", [0, 1])
+def test_leaderboard__the_committed_score_files_validate(version):
+    from benchmark.maps.layouts import version_layouts
+
+    docs = load_scores(COMMITTED / "v1" if version else COMMITTED)
     names = [d["method"] for d in docs]
     assert {"greedy", "optimal", "random", "belief"} <= set(names)
     assert sum("seeds" in d for d in docs) == 9  # the trained baselines
     for d in docs:
         if "seeds" in d:
+            assert set(d["seeds"]) == set(version_layouts(version)), d["method"]
             assert all(len(runs) == 3 for runs in d["seeds"].values()), d["method"]
         else:
-            assert set(d["layouts"]) == set(LAYOUT_NAMES) and "fresh" in d, d["method"]
+            assert set(d["layouts"]) == set(version_layouts(version)), d["method"]
+            assert "fresh" in d, d["method"]
 
 
 def test_plots__one_bar_per_row_with_error_bars_and_a_legend():

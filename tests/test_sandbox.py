@@ -330,7 +330,9 @@ def test_sandbox__a_hostile_writer_fails_its_episodes_not_the_run(factory: str, 
 def test_sandbox__a_batched_policy_that_stops_reading_times_out(tmp_path: Path):
     import pyarrow.parquet as pq
 
-    summary = run("stops_reading", tmp_path, episodes=160, limits=WIRE_LIMITS)
+    # A batched call has the step budget of every live map (160 x 0.02 s here).
+    limits = Limits(step_timeout=0.02, episode_timeout=5.0, load_timeout=60.0, memory_mb=1024)
+    summary = run("stops_reading", tmp_path, episodes=160, limits=limits)
     assert summary["statuses"]["timeout"] == 160
     rows = pq.read_table(tmp_path / "stops_reading" / "episodes.parquet").to_pylist()
     assert all("stopped reading (act_batch)" in r["message"] for r in rows), rows[0]["message"]

@@ -131,8 +131,12 @@ def test_isolation__a_snooping_policy_sees_nothing_hidden(tmp_path):
 
 
 def test_leaderboard__is_up_to_date_with_the_score_files():
-    expected = render(load_scores(ROOT / "leaderboard" / "scores"))
-    assert (ROOT / "LEADERBOARD.md").read_text() == expected, "run `recallgrid leaderboard`"
+    """Both pages: -v1's (the main one) and the archived -v0's."""
+    from benchmark.leaderboard import PAGES
+
+    for scores, page in PAGES:
+        expected = render(load_scores(ROOT / scores))
+        assert (ROOT / page).read_text() == expected, f"{page}: run `recallgrid leaderboard`"
 
 
 # ---------------------------------------------------------------------------------------------

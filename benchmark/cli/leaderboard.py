@@ -11,21 +11,28 @@ from benchmark.cli.parsing import existing_dir, fail, new_file
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.leaderboard import ScoreFileError, score_files, write_leaderboard
+    from benchmark.leaderboard import PAGES, ScoreFileError, score_files, write_leaderboard
 
     prog = "recallgrid leaderboard"
-    scores: Path = args.scores
-    if not score_files(scores):
-        return fail(
-            prog,
-            f"argument --scores: no score files (*.json, fresh/*.json, baselines/*/*.json) in "
-            f"{scores}; nothing to rank",
-        )
-    try:
-        path = write_leaderboard(scores, args.output, plots=not args.no_plots)
-    except ScoreFileError as e:
-        return fail(prog, f"{e} (see CONTRIBUTING.md)")
-    console.print(f"wrote {path}")
+    if args.scores is None and args.output is None:  # every page, each from its folder
+        pages = [(Path(scores), Path(page)) for scores, page in PAGES]
+    else:
+        pages = [(args.scores or Path(PAGES[0][0]), args.output or Path(PAGES[0][1]))]
+    for scores, _ in pages:
+        if not scores.is_dir():
+            return fail(prog, f"argument --scores: no such folder: {scores}")
+        if not score_files(scores):
+            return fail(
+                prog,
+                f"argument --scores: no score files (*.json, fresh/*.json, baselines/*/*.json) "
+                f"in {scores}; nothing to rank",
+            )
+    for scores, output in pages:
+        try:
+            path = write_leaderboard(scores, output, plots=not args.no_plots)
+        except ScoreFileError as e:
+            return fail(prog, f"{e} (see CONTRIBUTING.md)")
+        console.print(f"wrote {path}")
     return 0
 
 
@@ -34,14 +41,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--scores",
         type=existing_dir,
-        default="leaderboard/scores",
-        help="folder of score files (summary.json copies; default: leaderboard/scores); every "
-        "one is checked first (full evaluation sets, current version, sandboxed)",
+        default=None,
+        help="folder of score files (summary.json copies), every one checked first (full "
+        "evaluation sets, current version, sandboxed); default: both pages, "
+        "leaderboard/scores/v1 -> LEADERBOARD.md and leaderboard/scores -> LEADERBOARD-v0.md",
     )
     s.add_argument(
         "--output",
         type=new_file,
-        default="LEADERBOARD.md",
+        default=None,
         help="Markdown file to write, in an existing folder (default: LEADERBOARD.md); the "
         "plots go to leaderboard/plots/ beside it",
     )

@@ -7,8 +7,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark.leaderboard.page import TITLES, paper_rows
+from benchmark.leaderboard.page import paper_rows
+from benchmark.leaderboard.page import title as layout_title
 from benchmark.leaderboard.scores import seed_stats
+from benchmark.maps.layouts import split_key
 
 PANELS = (("success_rate", "Success rate"), ("speed_wrt_optimal", "Speed wrt. optimal"))
 # kind -> (face colour, hatch, legend text)
@@ -59,7 +61,7 @@ def plot_rows(scores: list[dict[str, Any]], layout: str) -> list[PlotRow]:
                 label = doc["method"]
             out.append(PlotRow(label, kind, values))
     for row in paper_rows():
-        if row["layout"] == layout:
+        if row["layout"] == split_key(layout)[0]:
             values = {key: (float(row[key]) if row[key] else None, None, None) for key, _ in PANELS}
             out.append(PlotRow(f"{row['method']} (paper)", "paper", values))
     return out
@@ -127,7 +129,8 @@ def figure(scores: list[dict[str, Any]], layout: str) -> Any:
     ]
     handles.append(Line2D([], [], color="black", marker="|", markersize=8, label="error bar"))
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
-    fig.suptitle(f"RecallGrid — {TITLES[layout]}: 160 evaluation maps (-v0)")
+    version = split_key(layout)[1]
+    fig.suptitle(f"RecallGrid — {layout_title(layout)}: 160 evaluation maps (-v{version})")
     fig.tight_layout(rect=(0, 0.6 / fig.get_figheight(), 1, 1))  # room for the legend
     return fig
 

@@ -19,7 +19,7 @@ from typing import Any
 METRICS = ("success_rate", "low_success_rate", "rewards_per_episode", "speed_wrt_optimal")
 # The paper's row order (baselines.methods names).
 BASELINE_ORDER = ("base", "cql", "cql-star", "cql-r", "cql-star-r", "ip", "ip-mr", "rh-mr", "rl2")
-BASELINE_FILE = re.compile(r"(?P<layout>[a-z_]+)-seed(?P<seed>[0-9]+)\.json")
+BASELINE_FILE = re.compile(r"(?P<layout>[a-z_]+(?:-v[0-9]+)?)-seed(?P<seed>[0-9]+)\.json")
 
 
 class ScoreFileError(ValueError):
@@ -84,7 +84,7 @@ def check_score_file(path: Path, role: str) -> dict[str, Any]:
     top-level row: all four layouts), ``fresh`` (its fresh-set run) or ``baseline`` (one seed
     of a trained baseline: the layout its name gives). Raises :class:`ScoreFileError`."""
     import benchmark
-    from benchmark.maps.layouts import LAYOUT_NAMES
+    from benchmark.maps.layouts import BUILTIN_LAYOUTS, split_key, version_layouts
     from benchmark.policies.submission import is_privileged
     from benchmark.scoring.evalsets import EVAL_MAPS, FRESH, commitment, evalset_name
 
@@ -137,24 +137,29 @@ def check_score_file(path: Path, role: str) -> dict[str, Any]:
             raise refuse(f"evalset.secret {secret!r} is not a revealed secret") from None
         if revealed != promised:
             raise refuse("evalset.secret does not hash to evalset.commitment")
+    versions = {split_key(lay)[1] for lay in layouts}
+    if len(versions) > 1:
+        raise refuse("holds layouts of several versions (a page shows one version)")
     if role == "submission":
-        lacking = [lay for lay in LAYOUT_NAMES if lay not in layouts]
+        (version,) = versions
+        lacking = [lay for lay in version_layouts(version) if lay not in layouts]
         if lacking:
+            flag = "all" if version == 0 else f"all-v{version}"
             raise refuse(
                 f"lacks the layouts {', '.join(lacking)} (a leaderboard row is scored on all "
-                "four: --layout all)"
+                f"four of its version: --layout {flag})"
             )
     if role == "baseline":
         m = BASELINE_FILE.fullmatch(path.name)
-        if m is None or m["layout"] not in LAYOUT_NAMES:
+        if m is None or m["layout"] not in BUILTIN_LAYOUTS:
             raise refuse("expected the name <layout>-seed<S>.json")
         if sorted(layouts) != [m["layout"]]:
             raise refuse(f"holds the layouts {', '.join(sorted(layouts))}, not {m['layout']} only")
         if doc.get("seed", int(m["seed"])) != int(m["seed"]):
             raise refuse(f"seed is {doc.get('seed')!r}, not the {m['seed']} of its name")
     for lay, s in layouts.items():
-        if lay not in LAYOUT_NAMES:
-            raise refuse(f"unknown layout {lay!r} (expected {', '.join(LAYOUT_NAMES)})")
+        if lay not in BUILTIN_LAYOUTS:
+            raise refuse(f"unknown layout {lay!r} (expected {', '.join(BUILTIN_LAYOUTS)})")
         if not isinstance(s, dict):
             raise refuse(f"layouts.{lay} is not an object")
         n = s.get("episodes")
@@ -185,6 +190,20 @@ def _public_sha256(layout: str) -> str:
     from benchmark.scoring import load_evalset
 
     return load_evalset(layout).sha256
+
+
+def page_layouts(scores: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The layouts of the version the checked score files hold (one version a page)."""
+    from benchmark.maps.layouts import split_key, version_layouts
+
+    held = {lay for d in scores for lay in (*d["layouts"], *d.get("seeds", {}))}
+    versions = sorted({split_key(lay)[1] for lay in held})
+    if len(versions) != 1:
+        raise ScoreFileError(
+            f"score files of the versions {versions}: a page shows one (-v0 in "
+            "leaderboard/scores/, -v1 in leaderboard/scores/v1/)"
+        )
+    return version_layouts(versions[0])
 
 
 def seed_stats(summaries: list[dict[str, Any]], key: str) -> tuple[float, float] | None:

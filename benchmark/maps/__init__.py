@@ -16,6 +16,8 @@ from benchmark.maps.layouts import (
     format_layout,
     load_layout,
     parse_layout,
+    split_key,
+    version_layouts,
 )
 from benchmark.maps.values import PROCESSES, quantise
 
@@ -36,4 +38,6 @@ __all__ = [
     "load_layout",
     "parse_layout",
     "quantise",
+    "split_key",
+    "version_layouts",
 ]

@@ -379,6 +379,18 @@ def layout_key(name: str, version: int) -> str:
     return name if version == 0 else f"{name}-v{version}"
 
 
+def split_key(key: str) -> tuple[str, int]:
+    """(name, version) of a layout key: ``("cross", 0)`` for ``cross``, ``("cross", 1)`` for
+    ``cross-v1``."""
+    found = re.fullmatch(r"(.+?)-v(\d+)", key)
+    return (found.group(1), int(found.group(2))) if found else (key, 0)
+
+
+def version_layouts(version: int) -> tuple[str, ...]:
+    """The keys of the built-in layouts of one version, in ``LAYOUT_NAMES`` order."""
+    return tuple(layout_key(n, version) for n in LAYOUT_NAMES)
+
+
 def builtin_key(name: str) -> str | None:
     """The key of the built-in layout ``name`` names (``Cross``, ``no-walls``, ``cross-v1``,
     ``cross-v0`` ...), or None."""

@@ -283,7 +283,9 @@ def play_lockstep(
     live = np.ones(len(maps), bool)
     obs = observe(state)
     limits = chunk.limits
-    deadline = time.monotonic() + limits.episode_timeout
+    # A batched call answers for every live map at once: it has their budgets together, as
+    # map-by-map play would give them one after another (a step's per map, an episode's per map).
+    deadline = time.monotonic() + limits.episode_timeout * len(maps)
 
     def fail_live(e: PolicyFailure, when: str) -> None:
         for b in np.flatnonzero(live):
@@ -293,13 +295,13 @@ def play_lockstep(
 
     steps: list[tuple[np.ndarray, ...]] = []  # per step, (B,) columns of what it did
     try:
-        runner.reset_batch(obs, min(limits.step_timeout, limits.episode_timeout))
+        runner.reset_batch(obs, min(limits.step_timeout, limits.episode_timeout) * len(maps))
     except PolicyFailure as e:
         fail_live(e, "reset")
     while live.any():
         step_no = len(steps)
         try:
-            budget = min(limits.step_timeout, deadline - time.monotonic())
+            budget = min(limits.step_timeout * int(live.sum()), deadline - time.monotonic())
             actions, goals = runner.act_batch(obs, budget)
         except PolicyFailure as e:
             fail_live(e, f"step {step_no}")
