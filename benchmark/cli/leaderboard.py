@@ -11,7 +11,13 @@ from benchmark.cli.parsing import existing_dir, fail, new_file
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.leaderboard import PAGES, ScoreFileError, score_files, write_leaderboard
+    from benchmark.leaderboard import (
+        PAGES,
+        ScoreFileError,
+        load_scores,
+        score_files,
+        write_leaderboard,
+    )
 
     prog = "recallgrid leaderboard"
     if args.scores is None and args.output is None:  # every page, each from its folder
@@ -27,12 +33,12 @@ def run(args: argparse.Namespace) -> int:
                 f"argument --scores: no score files (*.json, fresh/*.json, baselines/*/*.json) "
                 f"in {scores}; nothing to rank",
             )
-    for scores, output in pages:
-        try:
-            path = write_leaderboard(scores, output, plots=not args.no_plots)
+        try:  # every page's files are checked before any page is written
+            load_scores(scores)
         except ScoreFileError as e:
             return fail(prog, f"{e} (see CONTRIBUTING.md)")
-        console.print(f"wrote {path}")
+    for scores, output in pages:
+        console.print(f"wrote {write_leaderboard(scores, output, plots=not args.no_plots)}")
     return 0
 
 
