@@ -51,6 +51,16 @@ def _status(dataset_id: str, cache_dir: str | None) -> tuple[str, str, str]:
     return "cached", f"{m['total_episodes']:,}", f"{m['total_steps']:,}"
 
 
+def _mirror_argument(parser: argparse.ArgumentParser, without: str) -> None:
+    parser.add_argument(
+        "--from",
+        "--base-url",
+        dest="base_url",
+        default=None,
+        help=f"mirror URL or hf://datasets/ORG/NAME (default: ${URL_ENV}; {without})",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="recallgrid datasets", description="Expert demonstration datasets of RecallGrid."
@@ -93,23 +103,11 @@ def _parser() -> argparse.ArgumentParser:
         "get", help="take datasets from the cache, else a configured mirror, else build them"
     )
     g.add_argument("id", help="a dataset id or 'all'")
-    g.add_argument(
-        "--from",
-        "--base-url",
-        dest="base_url",
-        default=None,
-        help=f"mirror URL or hf://datasets/ORG/NAME (default: ${URL_ENV}; none: build locally)",
-    )
+    _mirror_argument(g, "none: build locally")
     g.add_argument("--cards", default=None, help="cards folder holding the reference metadata")
     d = sub.add_parser("download", help="download datasets from a mirror into the cache")
     d.add_argument("id", help="a dataset id or 'all'")
-    d.add_argument(
-        "--from",
-        "--base-url",
-        dest="base_url",
-        default=None,
-        help=f"mirror URL or hf://datasets/ORG/NAME (default: ${URL_ENV}; there is no default)",
-    )
+    _mirror_argument(d, "there is no default")
     d.add_argument(
         "--retries", type=int_range(0), default=3, help="retries per file, >= 0 (default: 3)"
     )

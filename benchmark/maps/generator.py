@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -253,13 +252,6 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
-@functools.cache
-def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from benchmark.maps import stream_kernels as kernels
-
-    return kernels.ziggurat_tables()
-
-
 def _draw_values(
     layout: Layout, streams: np.ndarray, seeds: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -275,7 +267,7 @@ def _draw_values(
     types, goal = layout.board.item_types, layout.goal_score
     present = np.unique(types) if unbalanced else types
     counts = np.bincount(types, minlength=n_types).astype(np.float64)  # items of each type
-    tables = _ziggurat_tables()
+    tables = kernels.ziggurat_tables()
     level, jackpot_range = np.array(layout.level, np.float64), np.array(layout.jackpot, np.float64)
     n_maps = len(streams)
     pending = np.arange(n_maps)  # the maps still to draw for, in order

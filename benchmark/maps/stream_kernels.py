@@ -14,6 +14,7 @@ draw equal to ``numpy.random.Generator``'s.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
@@ -269,9 +270,10 @@ def draw_values(
             jackpot_u[r] = jackpot_range[0] + jackpot_width * next_double(st)
 
 
+@functools.cache
 def ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """numpy's ziggurat tables for the normal: ``ki`` (uint64), ``wi`` and ``fi`` (float64),
-    read-only."""
+    read-only, built once."""
     tables = np.array(_KI, np.uint64), np.array(_WI), np.array(_FI)
     for table in tables:
         table.setflags(write=False)
